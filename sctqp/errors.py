@@ -21,3 +21,7 @@ class InvalidParameterError(SctqpError, ValueError):
 
 class ModelLoadError(SctqpError, RuntimeError):
     """A robot model or scene file could not be loaded or lacks a required element."""
+
+
+class CorrectionStateError(SctqpError, RuntimeError):
+    """A KMP correction call came in the wrong order (e.g. a command with no active correction)."""

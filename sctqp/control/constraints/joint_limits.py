@@ -1,0 +1,87 @@
+"""Joint position and velocity limits as velocity bounds (the QP's box constraints).
+
+Velocity damper with a margin (MoveIt Servo's convention: the margin is a buffer that shrinks the usable
+range to [q_min + margin, q_max - margin]):
+
+    lower = max(-v_max, min(0, gain * (q_min + margin - q)))
+    upper = min( v_max, max(0, gain * (q_max - margin - q)))
+
+``gain`` (1/s) makes the approach to a limit exponential with time constant 1/gain. The min/max with 0 keep
+the box never empty and always containing v = 0: a state already beyond the usable range may not move
+further out, and may move back at up to v_max (it is not forced to), so the zero-velocity safe stop is
+always feasible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sctqp.errors import InvalidParameterError
+
+
+class JointVelocityBox:
+    """Preallocated velocity box for joint limits.
+
+    q_min, q_max, v_max: (nv,) rad and rad/s; margin: rad (>= 0, smaller than half of every range);
+    gain: 1/s (> 0).
+    """
+
+    def __init__(
+        self,
+        q_min: np.ndarray,
+        q_max: np.ndarray,
+        v_max: np.ndarray,
+        *,
+        margin: float = 0.1,
+        gain: float = 20.0,
+    ) -> None:
+        q_min = np.asarray(q_min, dtype=np.float64).reshape(-1)
+        q_max = np.asarray(q_max, dtype=np.float64).reshape(-1)
+        v_max = np.asarray(v_max, dtype=np.float64).reshape(-1)
+        if not (q_min.shape == q_max.shape == v_max.shape):
+            raise InvalidParameterError(
+                f"q_min, q_max, v_max must have the same shape (nv,), got {q_min.shape}, {q_max.shape}, "
+                f"{v_max.shape}"
+            )
+        if not (np.all(np.isfinite(q_min)) and np.all(np.isfinite(q_max)) and np.all(np.isfinite(v_max))):
+            raise InvalidParameterError("joint limits must be finite")
+        if np.any(v_max <= 0.0):
+            raise InvalidParameterError(f"v_max must be > 0 for every joint, got {v_max}")
+        if not np.isfinite(margin) or margin < 0.0 or np.any(2.0 * margin >= q_max - q_min):
+            raise InvalidParameterError(
+                f"margin must be >= 0 and smaller than half of every joint range, got {margin} for ranges "
+                f"{q_max - q_min}"
+            )
+        if not np.isfinite(gain) or gain <= 0.0:
+            raise InvalidParameterError(f"gain must be > 0 (1/s), got {gain}")
+        self.q_min = q_min
+        self.q_max = q_max
+        self.v_max = v_max
+        self.margin = float(margin)
+        self.gain = float(gain)
+        self._low_target = q_min + margin
+        self._high_target = q_max - margin
+        self._neg_v_max = -v_max
+        self.lower = np.zeros_like(q_min)
+        self.upper = np.zeros_like(q_min)
+
+    @property
+    def nv(self) -> int:
+        return self.q_min.shape[0]
+
+    def compute(self, q: np.ndarray, lower_out: np.ndarray, upper_out: np.ndarray) -> None:
+        """Write the velocity bounds (nv,) for configuration q (nv,) into lower_out and upper_out."""
+        np.subtract(self._low_target, q, out=lower_out)
+        lower_out *= self.gain
+        np.minimum(lower_out, 0.0, out=lower_out)
+        np.maximum(lower_out, self._neg_v_max, out=lower_out)
+        np.subtract(self._high_target, q, out=upper_out)
+        upper_out *= self.gain
+        np.maximum(upper_out, 0.0, out=upper_out)
+        np.minimum(upper_out, self.v_max, out=upper_out)
+
+    def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return copies of (lower, upper) (nv,) for q (nv,) (convenience, not for the hot path)."""
+        q = np.asarray(q, dtype=np.float64)
+        self.compute(q, self.lower, self.upper)
+        return self.lower.copy(), self.upper.copy()

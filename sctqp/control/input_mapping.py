@@ -1,0 +1,357 @@
+"""Input mappings: user command u in [-1, 1]^3 -> desired end-effector twist (world frame).
+
+Command conditioning (all mappings):
+
+* a command that is not a finite array of shape (3,) is replaced by zero and reported ``InputStatus.INVALID``;
+* each axis is clipped to [-1, 1];
+* a per-axis deadzone d: |u_i| <= d -> 0, otherwise sign(u_i) (|u_i| - d) / (1 - d), continuous at d;
+* the conditioned vector's norm is limited to 1, so the speed never exceeds ``max_speed`` (m/s or rad/s),
+  also on diagonals;
+* a command older than ``timeout`` (s) is stale: the last fresh desired velocity is ramped linearly to zero
+  over ``stop_time`` (s) and the status is ``InputStatus.STALE``.
+
+Linear mapping frames: "world" (u in world axes), "tool" (u in the end-effector frame, rotated by R),
+"cylinder" (u[0] along the directrix tangent t(s), u[1:3] along the section basis columns B(s)).
+
+Orientation of the linear mapping: "hold" keeps the orientation captured at the first tick (or by
+``reset_orientation``), "reference" follows ``reference_rotation`` (3, 3), "free" leaves it unconstrained.
+The desired angular velocity is gain * log3(R_ref R^T) (world frame, rad/s), norm-limited to
+``max_angular_speed``.
+
+:class:`AngularVelocityMapping` maps u to a world- or tool-frame angular velocity and asks for zero linear
+velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+
+from sctqp.control.status import InputStatus
+from sctqp.errors import InvalidParameterError
+
+LinearFrame = Literal["world", "tool", "cylinder"]
+OrientationMode = Literal["hold", "reference", "free"]
+
+
+def rotation_log(rotation: np.ndarray) -> tuple[float, float, float]:
+    """Rotation vector (axis * angle, rad) of a rotation matrix (3, 3), as Python floats.
+
+    Robust near 0 and near pi. Cheaper than array-returning alternatives for a single 3x3 matrix.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rotation, dtype=np.float64).tolist()
+    cos_angle = 0.5 * (r00 + r11 + r22 - 1.0)
+    cos_angle = min(1.0, max(-1.0, cos_angle))
+    sx = 0.5 * (r21 - r12)
+    sy = 0.5 * (r02 - r20)
+    sz = 0.5 * (r10 - r01)
+    sin_angle = math.sqrt(sx * sx + sy * sy + sz * sz)
+    angle = math.atan2(sin_angle, cos_angle)
+    if angle < 1e-6:
+        return sx, sy, sz  # first order: log(R) ~ vee((R - R^T) / 2)
+    if angle < math.pi - 1e-4:
+        k = angle / sin_angle
+        return k * sx, k * sy, k * sz
+    # near pi: axis from the symmetric part, sign from the skew part
+    xx = max(0.0, (r00 + 1.0) * 0.5)
+    yy = max(0.0, (r11 + 1.0) * 0.5)
+    zz = max(0.0, (r22 + 1.0) * 0.5)
+    ax, ay, az = math.sqrt(xx), math.sqrt(yy), math.sqrt(zz)
+    if ax >= ay and ax >= az:
+        ay = math.copysign(ay, r01 + r10)
+        az = math.copysign(az, r02 + r20)
+        if sx < 0.0:
+            ax, ay, az = -ax, -ay, -az
+    elif ay >= az:
+        ax = math.copysign(ax, r01 + r10)
+        az = math.copysign(az, r12 + r21)
+        if sy < 0.0:
+            ax, ay, az = -ax, -ay, -az
+    else:
+        ax = math.copysign(ax, r02 + r20)
+        ay = math.copysign(ay, r12 + r21)
+        if sz < 0.0:
+            ax, ay, az = -ax, -ay, -az
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    return angle * ax / norm, angle * ay / norm, angle * az / norm
+
+
+class _CommandConditioner:
+    """Validation, clipping, deadzone, norm limit and staleness, shared by the mappings."""
+
+    def __init__(self, max_speed: float, deadzone: float, timeout: float, stop_time: float) -> None:
+        if not (math.isfinite(max_speed) and max_speed > 0.0):
+            raise InvalidParameterError(f"max_speed must be a finite value > 0, got {max_speed}")
+        if not (math.isfinite(deadzone) and 0.0 <= deadzone < 1.0):
+            raise InvalidParameterError(f"deadzone must be in [0, 1), got {deadzone}")
+        if not (math.isfinite(timeout) and timeout > 0.0):
+            raise InvalidParameterError(f"timeout must be > 0 s, got {timeout}")
+        if not (math.isfinite(stop_time) and stop_time >= 0.0):
+            raise InvalidParameterError(f"stop_time must be >= 0 s, got {stop_time}")
+        self.max_speed = float(max_speed)
+        self.deadzone = float(deadzone)
+        self.timeout = float(timeout)
+        self.stop_time = float(stop_time)
+        self.last_fresh = np.zeros(6)  # last fresh desired (linear, angular), world frame
+
+    def condition(self, command: object) -> tuple[float, float, float] | None:
+        """Clip, deadzone, norm-limit; None if the command is invalid."""
+        if not isinstance(command, np.ndarray):
+            try:
+                command = np.asarray(command, dtype=np.float64)
+            except (TypeError, ValueError):
+                return None
+        if command.shape != (3,):
+            return None
+        try:
+            c0, c1, c2 = (float(c) for c in command.tolist())
+        except (TypeError, ValueError):
+            return None
+        if not (math.isfinite(c0) and math.isfinite(c1) and math.isfinite(c2)):
+            return None
+        dz = self.deadzone
+        scale = 1.0 / (1.0 - dz)
+        out = []
+        for c in (c0, c1, c2):
+            c = min(1.0, max(-1.0, c))
+            mag = abs(c) - dz
+            out.append(math.copysign(mag * scale, c) if mag > 0.0 else 0.0)
+        norm = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
+        if norm > 1.0:
+            return out[0] / norm, out[1] / norm, out[2] / norm
+        return out[0], out[1], out[2]
+
+    def stale_factor(self, command_time: float, now: float) -> float | None:
+        """None if fresh; else the remaining fraction in [0, 1] of the last fresh velocity."""
+        age = now - command_time
+        if not math.isfinite(age):
+            return 0.0
+        if age <= self.timeout:
+            return None
+        if self.stop_time <= 0.0:
+            return 0.0
+        return max(0.0, 1.0 - (age - self.timeout) / self.stop_time)
+
+
+class LinearVelocityMapping:
+    """u -> desired linear velocity (max ``max_speed`` m/s) in a chosen frame, orientation held or tracked."""
+
+    def __init__(
+        self,
+        frame: LinearFrame = "world",
+        *,
+        max_speed: float = 0.15,
+        deadzone: float = 0.05,
+        timeout: float = 0.1,
+        stop_time: float = 0.2,
+        orientation: OrientationMode = "hold",
+        orientation_gain: float = 2.0,
+        max_angular_speed: float = 0.5,
+        reference_rotation: np.ndarray | None = None,
+    ) -> None:
+        if frame not in ("world", "tool", "cylinder"):
+            raise InvalidParameterError(f"frame must be 'world', 'tool' or 'cylinder', got {frame!r}")
+        if orientation not in ("hold", "reference", "free"):
+            raise InvalidParameterError(
+                f"orientation must be 'hold', 'reference' or 'free', got {orientation!r}"
+            )
+        if not (math.isfinite(orientation_gain) and orientation_gain >= 0.0):
+            raise InvalidParameterError(f"orientation_gain must be >= 0 (1/s), got {orientation_gain}")
+        if not (math.isfinite(max_angular_speed) and max_angular_speed > 0.0):
+            raise InvalidParameterError(f"max_angular_speed must be > 0 rad/s, got {max_angular_speed}")
+        self.frame = frame
+        self.orientation = orientation
+        self.orientation_gain = float(orientation_gain)
+        self.max_angular_speed = float(max_angular_speed)
+        self._conditioner = _CommandConditioner(max_speed, deadzone, timeout, stop_time)
+        self.reference_rotation: np.ndarray | None = None
+        if reference_rotation is not None:
+            self.set_reference_rotation(reference_rotation)
+        elif orientation == "reference":
+            raise InvalidParameterError("orientation='reference' needs reference_rotation (3, 3)")
+        self._error_rotation = np.zeros((3, 3))
+
+    @property
+    def max_speed(self) -> float:
+        return self._conditioner.max_speed
+
+    @property
+    def tracks_orientation(self) -> bool:
+        """True when the mapping asks for an angular velocity (the QP then weights the angular task)."""
+        return self.orientation != "free"
+
+    def set_reference_rotation(self, rotation: np.ndarray) -> None:
+        """Set the orientation (3, 3) to hold or follow (orthonormal, det +1 within 1e-6)."""
+        rotation = np.array(rotation, dtype=np.float64)
+        if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
+            raise InvalidParameterError(
+                f"reference rotation must be a finite (3, 3) array, got {rotation.shape}"
+            )
+        if np.abs(rotation @ rotation.T - np.eye(3)).max() > 1e-6 or np.linalg.det(rotation) < 0.0:
+            raise InvalidParameterError("reference rotation must be orthonormal with determinant +1")
+        self.reference_rotation = rotation
+
+    def reset_orientation(self) -> None:
+        """Forget the held orientation; the next tick captures the current one."""
+        if self.orientation == "hold":
+            self.reference_rotation = None
+
+    def reset(self) -> None:
+        """Forget held orientation and the last fresh command."""
+        self.reset_orientation()
+        self._conditioner.last_fresh.fill(0.0)
+
+    def desired_twist(
+        self,
+        command: object,
+        command_time: float,
+        now: float,
+        rotation: np.ndarray,
+        tangent: np.ndarray | None,
+        basis: np.ndarray | None,
+        linear_out: np.ndarray,
+        angular_out: np.ndarray,
+    ) -> InputStatus:
+        """Write the desired linear (3,) m/s and angular (3,) rad/s velocity, world frame.
+
+        rotation: (3, 3) current end-effector rotation; tangent (3,) and basis (3, 2): the cylinder section
+        frame at the end effector (needed by frame="cylinder"; if None there, the command is treated as
+        invalid).
+        """
+        cond = self._conditioner
+        self._angular(rotation, angular_out)
+        stale = cond.stale_factor(command_time, now)
+        if stale is not None:
+            f = stale
+            lf = cond.last_fresh
+            linear_out[0] = f * lf[0]
+            linear_out[1] = f * lf[1]
+            linear_out[2] = f * lf[2]
+            return InputStatus.STALE
+        u = cond.condition(command)
+        if u is None or (self.frame == "cylinder" and (tangent is None or basis is None)):
+            linear_out.fill(0.0)
+            cond.last_fresh.fill(0.0)
+            return InputStatus.INVALID
+        s = cond.max_speed
+        u0, u1, u2 = u[0] * s, u[1] * s, u[2] * s
+        if self.frame == "world":
+            vx, vy, vz = u0, u1, u2
+        elif self.frame == "tool":
+            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation.tolist()
+            vx = r00 * u0 + r01 * u1 + r02 * u2
+            vy = r10 * u0 + r11 * u1 + r12 * u2
+            vz = r20 * u0 + r21 * u1 + r22 * u2
+        else:
+            t0, t1, t2 = tangent.tolist()
+            (b00, b01), (b10, b11), (b20, b21) = basis.tolist()
+            vx = t0 * u0 + b00 * u1 + b01 * u2
+            vy = t1 * u0 + b10 * u1 + b11 * u2
+            vz = t2 * u0 + b20 * u1 + b21 * u2
+        linear_out[0] = vx
+        linear_out[1] = vy
+        linear_out[2] = vz
+        lf = cond.last_fresh
+        lf[0] = vx
+        lf[1] = vy
+        lf[2] = vz
+        return InputStatus.OK
+
+    def _angular(self, rotation: np.ndarray, angular_out: np.ndarray) -> None:
+        if self.orientation == "free":
+            angular_out.fill(0.0)
+            return
+        if self.reference_rotation is None:
+            self.reference_rotation = np.array(rotation, dtype=np.float64)
+        err = self._error_rotation
+        np.matmul(self.reference_rotation, rotation.T, out=err)
+        ex, ey, ez = rotation_log(err)
+        k = self.orientation_gain
+        wx, wy, wz = k * ex, k * ey, k * ez
+        norm = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if norm > self.max_angular_speed:
+            scale = self.max_angular_speed / norm
+            wx, wy, wz = wx * scale, wy * scale, wz * scale
+        angular_out[0] = wx
+        angular_out[1] = wy
+        angular_out[2] = wz
+
+
+class AngularVelocityMapping:
+    """u -> desired angular velocity (max ``max_speed`` rad/s), world or tool frame; zero linear velocity."""
+
+    tracks_orientation = True
+
+    def __init__(
+        self,
+        frame: Literal["world", "tool"] = "world",
+        *,
+        max_speed: float = 0.5,
+        deadzone: float = 0.05,
+        timeout: float = 0.1,
+        stop_time: float = 0.2,
+    ) -> None:
+        if frame not in ("world", "tool"):
+            raise InvalidParameterError(f"frame must be 'world' or 'tool', got {frame!r}")
+        self.frame = frame
+        self._conditioner = _CommandConditioner(max_speed, deadzone, timeout, stop_time)
+
+    @property
+    def max_speed(self) -> float:
+        return self._conditioner.max_speed
+
+    def reset(self) -> None:
+        """Forget the last fresh command."""
+        self._conditioner.last_fresh.fill(0.0)
+
+    def reset_orientation(self) -> None:
+        """Nothing to reset (kept for interface symmetry)."""
+
+    def desired_twist(
+        self,
+        command: object,
+        command_time: float,
+        now: float,
+        rotation: np.ndarray,
+        tangent: np.ndarray | None,
+        basis: np.ndarray | None,
+        linear_out: np.ndarray,
+        angular_out: np.ndarray,
+    ) -> InputStatus:
+        """Write linear (3,) = 0 and angular (3,) rad/s velocity (world frame); see LinearVelocityMapping."""
+        cond = self._conditioner
+        linear_out.fill(0.0)
+        stale = cond.stale_factor(command_time, now)
+        if stale is not None:
+            lf = cond.last_fresh
+            angular_out[0] = stale * lf[3]
+            angular_out[1] = stale * lf[4]
+            angular_out[2] = stale * lf[5]
+            return InputStatus.STALE
+        u = cond.condition(command)
+        if u is None:
+            angular_out.fill(0.0)
+            cond.last_fresh.fill(0.0)
+            return InputStatus.INVALID
+        s = cond.max_speed
+        u0, u1, u2 = u[0] * s, u[1] * s, u[2] * s
+        if self.frame == "world":
+            wx, wy, wz = u0, u1, u2
+        else:
+            r = rotation
+            wx = float(r[0, 0]) * u0 + float(r[0, 1]) * u1 + float(r[0, 2]) * u2
+            wy = float(r[1, 0]) * u0 + float(r[1, 1]) * u1 + float(r[1, 2]) * u2
+            wz = float(r[2, 0]) * u0 + float(r[2, 1]) * u1 + float(r[2, 2]) * u2
+        angular_out[0] = wx
+        angular_out[1] = wy
+        angular_out[2] = wz
+        lf = cond.last_fresh
+        lf[3] = wx
+        lf[4] = wy
+        lf[5] = wz
+        return InputStatus.OK
+
+
+InputMapping = LinearVelocityMapping | AngularVelocityMapping

@@ -1,0 +1,214 @@
+"""The persistent per-tick QP: one ``proxsuite.proxqp.dense.QP`` reused every tick.
+
+Decision variables x = [v (nv,) rad/s, slack (1,) m/s], n = nv + 1. Problem (proxsuite's form):
+
+    min 1/2 x^T H x + g^T x   s.t.   l <= C x <= u,   l_box <= x <= u_box
+
+All problem data live in preallocated arrays (``H``, ``g``, ``C``, ``l``, ``u``, ``l_box``, ``u_box``) that
+are views into one flat buffer, so the caller writes them in place and one sum checks that all are finite.
+Measured facts respected here (DESIGN.md sections 5-6): eps_abs = 1e-8 (1e-5 gave wrong velocities), capped
+iterations, warm start from the previous result, inputs checked finite before solving (a NaN bound is
+silently ignored by proxsuite), and the answer accepted only if the status is PROXQP_SOLVED, it is finite
+and the constraints hold within ``feasibility_tolerance``; otherwise ``solve`` reports failure and the
+caller falls back to a safe stop.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import proxsuite
+
+from sctqp.errors import InvalidParameterError
+
+
+class QPOutcome(enum.Enum):
+    """Result of :meth:`TickQP.solve`."""
+
+    SOLVED = "solved"
+    NON_FINITE_INPUT = "non_finite_input"
+    NOT_SOLVED = "not_solved"  # proxsuite status other than PROXQP_SOLVED
+    NON_FINITE_OUTPUT = "non_finite_output"
+    CONSTRAINT_VIOLATION = "constraint_violation"
+
+
+@dataclass(frozen=True)
+class QPSettings:
+    """Solver settings: eps_abs (absolute tolerance), max_iter / max_iter_in (caps),
+    duality_gap_tolerance (absolute, on the objective; None disables the check), feasibility_tolerance
+    (accepted constraint violation of the answer, in the rows' units).
+
+    The duality-gap check matters: with primal and dual residuals alone, proxsuite reported solved answers
+    2e-5 away from the optimum on random problems of this size (complementarity not reached); with the gap
+    checked at 1e-9 they agreed with daqp to 1e-8.
+    """
+
+    eps_abs: float = 1e-8
+    eps_rel: float = 0.0
+    duality_gap_tolerance: float | None = 1e-9
+    max_iter: int = 100
+    max_iter_in: int = 50
+    feasibility_tolerance: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.eps_abs) and self.eps_abs > 0.0):
+            raise InvalidParameterError(f"eps_abs must be > 0, got {self.eps_abs}")
+        if not (math.isfinite(self.eps_rel) and self.eps_rel >= 0.0):
+            raise InvalidParameterError(f"eps_rel must be >= 0, got {self.eps_rel}")
+        gap = self.duality_gap_tolerance
+        if gap is not None and not (math.isfinite(gap) and gap > 0.0):
+            raise InvalidParameterError(f"duality_gap_tolerance must be > 0 or None, got {gap}")
+        if self.max_iter < 1 or self.max_iter_in < 1:
+            raise InvalidParameterError(
+                f"max_iter and max_iter_in must be >= 1, got {self.max_iter}, {self.max_iter_in}"
+            )
+        if not (math.isfinite(self.feasibility_tolerance) and self.feasibility_tolerance > 0.0):
+            raise InvalidParameterError(
+                f"feasibility_tolerance must be > 0, got {self.feasibility_tolerance}"
+            )
+
+
+class TickQP:
+    """Persistent dense QP with n variables, n_in inequality rows and box constraints.
+
+    Write the problem into the attributes, then call :meth:`solve`. ``x`` (n,) holds the accepted answer
+    (clipped into the box); it is only meaningful when ``solve`` returned ``QPOutcome.SOLVED``.
+    ``l`` (row lower bounds) is sent to proxsuite at the first solve only: keep it constant (-1e20 default).
+    ``row_values`` (n_in + n,) holds [C x; x] of the last checked answer (before clipping).
+    """
+
+    def __init__(self, n: int, n_in: int, settings: QPSettings | None = None) -> None:
+        if n < 1 or n_in < 0:
+            raise InvalidParameterError(f"need n >= 1 and n_in >= 0, got n={n}, n_in={n_in}")
+        self.n = int(n)
+        self.n_in = int(n_in)
+        self.settings = settings if settings is not None else QPSettings()
+        # layout: H | g | C | I (n, n) | l | l_box | u | u_box, so that [C; I] and [l; l_box], [u; u_box]
+        # are contiguous: one matmul and two subtractions check every constraint of an answer
+        sizes = [n * n, n, n_in * n, n * n, n_in, n, n_in, n]
+        self._buffer = np.zeros(sum(sizes))
+        views = []
+        start = 0
+        for size in sizes:
+            views.append(self._buffer[start : start + size])
+            start += size
+        self.H = views[0].reshape(n, n)
+        self.g = views[1]
+        self.C = views[2].reshape(n_in, n)
+        views[3].reshape(n, n)[np.diag_indices(n)] = 1.0
+        self._all_rows = self._buffer[n * n + n : n * n + n + (n_in + n) * n].reshape(n_in + n, n)
+        self.l = views[4]
+        self.l_box = views[5]
+        self.u = views[6]
+        self.u_box = views[7]
+        self._all_lower = self._buffer[start - 2 * (n_in + n) : start - (n_in + n)]
+        self._all_upper = self._buffer[start - (n_in + n) : start]
+        self.H[np.diag_indices(n)] = 1.0
+        self.l.fill(-1e20)
+        self.u.fill(1e20)
+        self.l_box.fill(-1.0)
+        self.u_box.fill(1.0)
+        self.row_values = np.zeros(n_in + n)  # [C x; x] of the last answer
+        self._excess = np.zeros(n_in + 2 * n)
+        self._tolerance = self.settings.feasibility_tolerance
+        self.x = np.zeros(n)
+        self._qp = proxsuite.proxqp.dense.QP(n, 0, n_in, True)
+        st = self._qp.settings
+        st.eps_abs = self.settings.eps_abs
+        st.eps_rel = self.settings.eps_rel
+        st.max_iter = self.settings.max_iter
+        st.max_iter_in = self.settings.max_iter_in
+        st.verbose = False
+        if self.settings.duality_gap_tolerance is not None:
+            st.check_duality_gap = True
+            st.eps_duality_gap_abs = self.settings.duality_gap_tolerance
+            st.eps_duality_gap_rel = 0.0
+        st.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self._initialised = False
+        self._solved_status = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+        self.iterations = 0
+        self.solve_time_s = 0.0
+        self._status = proxsuite.proxqp.QPSolverOutput.PROXQP_NOT_RUN
+        self._status_text: str | None = None
+        self.max_violation = 0.0
+
+    def inputs_finite(self) -> bool:
+        """True when every entry of H, g, C, l, u, l_box, u_box is finite (one pass over the buffer)."""
+        return math.isfinite(float(self._buffer.sum()))
+
+    def solve(self) -> QPOutcome:
+        """Solve the problem currently stored in the attributes; never raises."""
+        start = time.perf_counter()
+        self.iterations = 0
+        self.max_violation = float("nan")
+        self._status_text = None
+        if not self.inputs_finite():
+            self._status_text = "NOT_RUN_NON_FINITE_INPUT"
+            self.solve_time_s = time.perf_counter() - start
+            return QPOutcome.NON_FINITE_INPUT
+        qp = self._qp
+        try:
+            if not self._initialised:
+                qp.init(self.H, self.g, None, None, self.C, self.l, self.u, self.l_box, self.u_box)
+                self._initialised = True
+            else:
+                # l (the rows' lower bounds) is constant: None leaves it as it is
+                qp.update(self.H, self.g, None, None, self.C, None, self.u, self.l_box, self.u_box)
+            qp.solve()
+        except Exception as error:  # proxsuite raising is a solver failure, not a crash of the tick
+            self._status_text = f"EXCEPTION: {error}"
+            self.solve_time_s = time.perf_counter() - start
+            return QPOutcome.NOT_SOLVED
+        results = qp.results
+        info = results.info
+        self.iterations = info.iter
+        status = info.status
+        self._status = status
+        if status != self._solved_status:
+            self.solve_time_s = time.perf_counter() - start
+            return QPOutcome.NOT_SOLVED
+        x = self.x
+        x[:] = results.x
+        # constraint check on the raw answer (a NaN in x propagates to the max), then clip into the hard box
+        n_all = self.n_in + self.n
+        values = self.row_values
+        excess = self._excess
+        np.matmul(self._all_rows, x, out=values)
+        np.subtract(values, self._all_upper, out=excess[:n_all])
+        np.subtract(self.l_box, x, out=excess[n_all:])
+        violation = float(excess.max())
+        self.max_violation = violation
+        self.solve_time_s = time.perf_counter() - start
+        if not violation <= self._tolerance:
+            if not math.isfinite(violation):
+                return QPOutcome.NON_FINITE_OUTPUT
+            return QPOutcome.CONSTRAINT_VIOLATION
+        np.minimum(x, self.u_box, out=x)
+        np.maximum(x, self.l_box, out=x)
+        return QPOutcome.SOLVED
+
+    @property
+    def solver_status(self) -> str:
+        """proxsuite's status name of the last solve (or why it did not run)."""
+        if self._status_text is not None:
+            return self._status_text
+        return self._status.name
+
+    @property
+    def dual_inequality(self) -> np.ndarray:
+        """Multipliers (n_in,) of the inequality rows from the last solve (copy)."""
+        return np.array(self._qp.results.z[: self.n_in])
+
+    @property
+    def dual_box(self) -> np.ndarray:
+        """Multipliers (n,) of the box constraints from the last solve (copy)."""
+        return np.array(self._qp.results.z[self.n_in :])
+
+    @property
+    def raw_solution(self) -> np.ndarray:
+        """proxsuite's x (n,) from the last solve, unchecked (copy)."""
+        return np.array(self._qp.results.x)

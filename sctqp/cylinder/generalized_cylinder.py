@@ -1,0 +1,845 @@
+"""Generalized cylinder: a directrix m(s) with an elliptic section in the plane normal to it at every s.
+
+Section shape. The covariance C(s) at a confidence radius chi is the ellipsoid (x-m)^T C^-1 (x-m) <= chi^2.
+Its slice by the plane through m(s) normal to the tangent t(s) is, in plane coordinates y = B^T (x - m),
+y^T (B^T C^-1 B) y <= chi^2, so the section shape is S = (B^T C^-1 B)^-1. This is the conditional
+covariance of the normal offset given a zero tangential offset, and it is smaller than the projection
+B^T C B whenever C correlates the tangent with the normal directions.
+
+Confidence radius. Because S is the covariance of a 2-D Gaussian (the position within the section plane,
+given the section), chi^2 is the chi-square quantile with **2** degrees of freedom: the section ellipse holds
+`confidence` of that conditional distribution, chi^2 = -2 ln(1 - confidence) (5.991 at 95 %). The 3-dof
+quantile (7.815 at 95 %) is the radius of the 3-D ellipsoid holding 95 % of the 3-D mass; its slice is
+wider by sqrt(7.815 / 5.991) = 1.14 and holds 98 % of the in-plane distribution, so "95 %" would not describe
+the section the user moves in. Pass `chi` to set the radius directly (chi = sqrt(7.815): 3-D convention).
+
+Sections are stored on a grid of phases and linearly interpolated between grid points (centre, tangent,
+basis re-orthonormalised, whitening). A point is located on the section whose plane contains it.
+
+Folds. Where a section is wider than the directrix's radius of curvature (wide covariance on a bend, or a
+learned mean that barely moves and wiggles where the demonstrations start or stop at rest), neighbouring
+section planes cross inside the wall and a point can lie on several of them. `locate` then keeps the one
+nearest the phase hint (continuity) or, without a hint, the one with the lowest level. `fold_levels()` tells
+where this happens; `tangent_baseline` (chord tangents over an arc length) removes folds caused by short
+wiggles.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from sctqp.cylinder.frames import (
+    chord_tangents,
+    estimate_tangents,
+    rotation_minimising_frames,
+    unit_tangents,
+)
+from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
+
+__all__ = ["GeneralizedCylinder", "SectionQuery", "chi_from_confidence"]
+
+Region = Literal["inside_span", "before_start", "after_end"]
+
+
+def chi_from_confidence(confidence: float) -> float:
+    """Radius chi of the section ellipse holding `confidence` of a 2-D Gaussian: chi^2 = -2 ln(1 - conf).
+
+    Args:
+        confidence: in the open interval (0, 1).
+    """
+    if not (isinstance(confidence, (int, float)) and 0.0 < float(confidence) < 1.0):
+        raise InvalidParameterError(f"confidence must be a number in (0, 1), got {confidence!r}")
+    return math.sqrt(-2.0 * math.log1p(-float(confidence)))
+
+
+@dataclass(slots=True)
+class SectionQuery:
+    """The section whose plane contains the queried point p.
+
+    `world_whitening` (an addition to the architecture contract) is W B^T, (2, 3): the map from a world
+    offset p - m to whitened section coordinates, so that level = ||W B^T (p - m)|| / chi.
+    """
+
+    phase: float  # s on the cylinder's phase grid (in [0, 1] for the from_kmp/from_demonstrations builds)
+    index: int  # lower grid index; the section interpolates index and index + 1 with weight `weight`
+    region: Region
+    center: np.ndarray  # (3,) m(s), m
+    tangent: np.ndarray  # (3,) unit t(s)
+    basis: np.ndarray  # (3, 2) B(s), orthonormal columns normal to t(s)
+    whitening: np.ndarray  # (2, 2) W, upper triangular, W^T W = S^-1, 1/m
+    local: np.ndarray  # (2,) y = B^T (p - m(s)), m
+    level: float  # ||W y|| / chi: 0 on the directrix, 1 on the wall
+    margin: float  # 1 - level, > 0 inside the wall
+    margin_gradient: np.ndarray  # (3,) d margin / d p, 1/m, section held fixed; zero on the directrix
+    inside: bool  # inside the closed tube: region == "inside_span" and level <= 1
+    world_whitening: np.ndarray  # (2, 3) W B^T, 1/m
+    weight: float = 0.0  # interpolation weight u in [0, 1] between sections index and index + 1
+
+
+def _as_float_array(name: str, value: ArrayLike, shape_text: str) -> np.ndarray:
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"{name} must be a numeric array of shape {shape_text}: {exc}") from exc
+    return array
+
+
+class GeneralizedCylinder:
+    """A tube of elliptic sections along a directrix, with fast point location and constraint rows.
+
+    Attributes:
+        phases: (M,) strictly increasing section phases.
+        centers: (M, 3) directrix points m(s_i), m.
+        tangents: (M, 3) unit tangents.
+        bases: (M, 3, 2) rotation-minimising section bases B_i = [e1 e2], e2 = t x e1.
+        shapes: (M, 2, 2) section shapes S_i (m^2): the wall is y^T S^-1 y = chi^2.
+        whitenings: (M, 2, 2) upper-triangular W_i with W_i^T W_i = S_i^-1.
+        chi: confidence radius (dimensionless).
+        confidence: the 2-D confidence level chi corresponds to, 1 - exp(-chi^2 / 2).
+        search_window: how many sections `locate` walks from the hinted section before it falls back to a
+            global search.
+
+    Build with `from_trajectory`, `from_kmp` or `from_demonstrations`; the constructor trusts its inputs.
+    """
+
+    def __init__(
+        self,
+        phases: np.ndarray,
+        centers: np.ndarray,
+        tangents: np.ndarray,
+        bases: np.ndarray,
+        whitenings: np.ndarray,
+        chi: float,
+        *,
+        search_window: int = 12,
+    ) -> None:
+        for array in (phases, centers, tangents, bases, whitenings):
+            array.flags.writeable = False  # the scalar query path caches them
+        self.phases = phases
+        self.centers = centers
+        self.tangents = tangents
+        self.bases = bases
+        self.whitenings = whitenings
+        self.chi = float(chi)
+        self.confidence = -math.expm1(-0.5 * self.chi * self.chi)
+        self.search_window = int(search_window)
+        self._shapes: np.ndarray | None = None
+        m = phases.shape[0]
+        self.n_sections = m
+        self._plane_offsets = np.einsum("ij,ij->i", tangents, centers)  # t_i . m_i, (M,)
+        # points this close (m) to an end plane count as on it (round-off of points built on the plane)
+        self._end_tolerance = 1e-12 * max(1.0, float(np.abs(centers).max()))
+        # per-section rows for the scalar query path: centre, tangent, e1, (w11, w12, w22), t.m, phase;
+        # converted to Python floats lazily, only for the few sections a query touches
+        self._row_array = np.concatenate(
+            [
+                centers,
+                tangents,
+                bases[:, :, 0],
+                whitenings[:, 0, :],
+                whitenings[:, 1, 1:],
+                self._plane_offsets[:, None],
+                phases[:, None],
+            ],
+            axis=1,
+        )
+        self._rows: list[list[float] | None] = [None] * m
+        self._phase_list: list[float] = phases.tolist()
+        steps = np.diff(phases)
+        uniform = float(np.abs(steps - steps[0]).max()) <= 1e-9 * float(steps[0])
+        self._uniform_step = float(steps[0]) if uniform else 0.0  # 0: use bisection for hints
+        self._polygon_cache: dict[int, tuple[np.ndarray, float]] = {}
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_trajectory(
+        cls,
+        phases: ArrayLike,
+        means: ArrayLike,
+        covariances: ArrayLike,
+        *,
+        confidence: float = 0.95,
+        chi: float | None = None,
+        tangents: ArrayLike | None = None,
+        tangent_baseline: float | None = None,
+    ) -> GeneralizedCylinder:
+        """Build the cylinder from a mean trajectory and its covariances.
+
+        Args:
+            phases: (M,) strictly increasing, M >= 2.
+            means: (M, 3) directrix points, m.
+            covariances: (M, 3, 3) symmetric positive definite, m^2.
+            confidence: 2-D confidence level of the section ellipse (see the module docstring).
+            chi: radius set directly; overrides `confidence` when given (> 0).
+            tangents: optional (M, 3) d mean / d phase (e.g. the KMP's analytic derivative); default:
+                finite differences of `means`. Only the direction is used.
+            tangent_baseline: if given (m, > 0), tangents are instead the directions of chords spanning this
+                much arc length (see `chord_tangents`); this keeps sub-baseline wiggles of the directrix from
+                turning (and folding) the sections. Cannot be combined with `tangents`.
+
+        Raises:
+            InvalidParameterError: on wrong shapes, non-finite values, non-increasing phases,
+                non-symmetric or non-positive-definite covariances, or a directrix that does not move.
+        """
+        s = _as_float_array("phases", phases, "(M,)")
+        mu = _as_float_array("means", means, "(M, 3)")
+        cov = _as_float_array("covariances", covariances, "(M, 3, 3)")
+        if s.ndim != 1 or s.shape[0] < 2:
+            raise InvalidParameterError(f"phases must have shape (M,) with M >= 2, got shape {s.shape}")
+        m = s.shape[0]
+        if mu.shape != (m, 3):
+            raise InvalidParameterError(f"means must have shape ({m}, 3) to match phases, got {mu.shape}")
+        if cov.shape != (m, 3, 3):
+            raise InvalidParameterError(
+                f"covariances must have shape ({m}, 3, 3) to match phases, got {cov.shape}"
+            )
+        for name, array in (("phases", s), ("means", mu), ("covariances", cov)):
+            if not np.isfinite(array).all():
+                raise InvalidParameterError(f"{name} must be finite; found NaN or inf")
+        steps = np.diff(s)
+        if not (steps > 0.0).all():
+            bad = int(np.flatnonzero(steps <= 0.0)[0])
+            raise InvalidParameterError(
+                f"phases must be strictly increasing; phases[{bad + 1}] = {s[bad + 1]!r} "
+                f"<= phases[{bad}] = {s[bad]!r}"
+            )
+        if chi is None:
+            chi_value = chi_from_confidence(confidence)
+        else:
+            if not (isinstance(chi, (int, float)) and math.isfinite(chi) and chi > 0.0):
+                raise InvalidParameterError(f"chi must be a finite number > 0, got {chi!r}")
+            chi_value = float(chi)
+
+        if tangent_baseline is not None:
+            if tangents is not None:
+                raise InvalidParameterError("give either tangents or tangent_baseline, not both")
+            if not (
+                isinstance(tangent_baseline, (int, float))
+                and math.isfinite(tangent_baseline)
+                and tangent_baseline > 0.0
+            ):
+                raise InvalidParameterError(
+                    f"tangent_baseline must be a finite length > 0 (m), got {tangent_baseline!r}"
+                )
+            derivative = chord_tangents(mu, float(tangent_baseline))
+        elif tangents is None:
+            derivative = estimate_tangents(s, mu)
+        else:
+            derivative = _as_float_array("tangents", tangents, "(M, 3)")
+            if derivative.shape != (m, 3):
+                raise InvalidParameterError(
+                    f"tangents must have shape ({m}, 3) to match phases, got {derivative.shape}"
+                )
+            if not np.isfinite(derivative).all():
+                raise InvalidParameterError("tangents must be finite; found NaN or inf")
+        unit_t = unit_tangents(derivative)
+        e1, e2 = rotation_minimising_frames(mu, unit_t)
+
+        precision = _symmetric_pd_inverse(cov)  # (M, 3, 3) C^-1, validates symmetry and definiteness
+        # P = B^T C^-1 B (the inverse section shape), entries p11, p12, p22
+        pe1 = np.einsum("nij,nj->ni", precision, e1)
+        p11 = np.einsum("ni,ni->n", e1, pe1)
+        p12 = np.einsum("ni,ni->n", e2, pe1)
+        p22 = np.einsum("ni,nij,nj->n", e2, precision, e2)
+        # W = L^T with P = L L^T (2x2 Cholesky), so W^T W = P = S^-1
+        w11 = np.sqrt(p11)
+        w12 = p12 / w11
+        w22 = np.sqrt(p22 - w12 * w12)
+        whitening = np.zeros((m, 2, 2))
+        whitening[:, 0, 0] = w11
+        whitening[:, 0, 1] = w12
+        whitening[:, 1, 1] = w22
+        bases = np.stack([e1, e2], axis=2)
+        return cls(s.copy(), mu.copy(), unit_t, bases, whitening, chi_value)
+
+    @classmethod
+    def from_kmp(
+        cls,
+        kmp: Any,
+        *,
+        n_sections: int = 200,
+        confidence: float = 0.95,
+        chi: float | None = None,
+        tangent_baseline: float | None = None,
+    ) -> GeneralizedCylinder:
+        """Cylinder of a KMP on `n_sections` equally spaced phases in [0, 1].
+
+        Uses `kmp.predict(phases) -> (mean (Q, 3), covariance (Q, 3, 3))` and the analytic tangent
+        `kmp.predict_mean_derivative(phases) -> (Q, 3)` (includes active corrections), or chord tangents
+        when `tangent_baseline` (m) is given (see `from_trajectory`).
+        """
+        n = _check_sections(n_sections)
+        phases = np.linspace(0.0, 1.0, n)
+        mean, covariance = kmp.predict(phases)
+        if tangent_baseline is not None:
+            return cls.from_trajectory(
+                phases, mean, covariance, confidence=confidence, chi=chi, tangent_baseline=tangent_baseline
+            )
+        derivative = kmp.predict_mean_derivative(phases)
+        return cls.from_trajectory(
+            phases, mean, covariance, confidence=confidence, chi=chi, tangents=derivative
+        )
+
+    @classmethod
+    def from_demonstrations(
+        cls,
+        demos: Any,
+        *,
+        n_sections: int = 200,
+        confidence: float = 0.95,
+        chi: float | None = None,
+        variance_floor: float = 1e-6,
+        tangent_baseline: float | None = None,
+    ) -> GeneralizedCylinder:
+        """Raw-data baseline: directrix and covariance straight from the phase-resampled demonstrations.
+
+        The directrix is the mean of `demos.resample(n_sections)` positions, the section covariance their
+        sample covariance (ddof = 1) plus `variance_floor` * I (m^2; default 1e-6 m^2, a 1 mm standard
+        deviation), which keeps it positive definite where the demonstrations coincide or with few demos.
+
+        Raises:
+            InvalidDemonstrationError: fewer than two demonstrations.
+        """
+        n = _check_sections(n_sections)
+        if not (isinstance(variance_floor, (int, float)) and math.isfinite(variance_floor)):
+            raise InvalidParameterError(
+                f"variance_floor must be a finite number >= 0, got {variance_floor!r}"
+            )
+        if variance_floor < 0.0:
+            raise InvalidParameterError(f"variance_floor must be >= 0 m^2, got {variance_floor!r}")
+        if hasattr(demos, "require_spread"):
+            demos.require_spread(2)
+        phases, positions = demos.resample(n)
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.ndim != 3 or positions.shape[1:] != (n, 3):
+            raise InvalidDemonstrationError(
+                f"demos.resample({n}) must return positions of shape (n_demos, {n}, 3), got {positions.shape}"
+            )
+        n_demos = positions.shape[0]
+        if n_demos < 2:
+            raise InvalidDemonstrationError(
+                f"a cylinder from raw demonstrations needs at least 2 demonstrations to estimate a spread, "
+                f"got {n_demos}"
+            )
+        mean = positions.mean(axis=0)
+        offsets = positions - mean
+        covariance = np.einsum("dni,dnj->nij", offsets, offsets) / (n_demos - 1)
+        covariance[:, [0, 1, 2], [0, 1, 2]] += variance_floor
+        return cls.from_trajectory(
+            phases, mean, covariance, confidence=confidence, chi=chi, tangent_baseline=tangent_baseline
+        )
+
+    # ------------------------------------------------------------------ geometry
+
+    @property
+    def shapes(self) -> np.ndarray:
+        """(M, 2, 2) section shapes S_i = (W_i^T W_i)^-1, m^2 (computed on first use)."""
+        if self._shapes is None:
+            w = self.whitenings
+            w11, w12, w22 = w[:, 0, 0], w[:, 0, 1], w[:, 1, 1]
+            inv = np.zeros_like(w)  # W^-1, upper triangular
+            inv[:, 0, 0] = 1.0 / w11
+            inv[:, 0, 1] = -w12 / (w11 * w22)
+            inv[:, 1, 1] = 1.0 / w22
+            self._shapes = inv @ inv.transpose(0, 2, 1)
+        return self._shapes
+
+    def section_areas(self) -> np.ndarray:
+        """(M,) section ellipse areas pi chi^2 sqrt(det S), m^2: the user's motion freedom per phase."""
+        w = self.whitenings
+        return math.pi * self.chi**2 / (w[:, 0, 0] * w[:, 1, 1])
+
+    def fold_levels(self) -> np.ndarray:
+        """(M - 1,) whitened distance / chi from centre i to the line where plane i + 1 cuts plane i.
+
+        Below 1 the two neighbouring sections cross inside the wall: the tube folds there and a point may
+        lie on several section planes (its location becomes ambiguous and the frame can jump). +inf where
+        the planes are parallel. A regular tube has every value well above 1 (the sections' radius is
+        smaller than the directrix's radius of curvature).
+        """
+        t_next = self.tangents[1:]
+        normal = np.einsum("nia,ni->na", self.bases[:-1], t_next)  # B_i^T t_{i+1}
+        offset = np.einsum("ni,ni->n", t_next, self.centers[1:] - self.centers[:-1])
+        w = self.whitenings[:-1]
+        # line n.y = r, in whitened z = W y: (W^-T n).z = r; distance |r| / ||W^-T n||
+        g1 = normal[:, 0] / w[:, 0, 0]
+        g2 = (normal[:, 1] - w[:, 0, 1] * g1) / w[:, 1, 1]
+        norm = np.hypot(g1, g2)
+        with np.errstate(divide="ignore"):
+            return np.where(norm > 0.0, np.abs(offset) / np.where(norm > 0.0, norm, 1.0), np.inf) / self.chi
+
+    def section_boundaries(self, n_around: int = 32) -> np.ndarray:
+        """(M, n_around, 3) wall points of each section at angles 2 pi k / n_around, anticlockwise about t."""
+        if not (isinstance(n_around, int) and n_around >= 3):
+            raise InvalidParameterError(f"n_around must be an integer >= 3, got {n_around!r}")
+        angles = 2.0 * math.pi * np.arange(n_around) / n_around
+        unit = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (K, 2) whitened boundary / chi
+        w = self.whitenings
+        w11, w12, w22 = w[:, 0, 0:1], w[:, 0, 1:2], w[:, 1, 1:2]
+        # y = chi W^-1 z for z on the unit circle (back substitution in the triangular W)
+        y2 = self.chi * unit[None, :, 1] / w22
+        y1 = (self.chi * unit[None, :, 0] - w12 * y2) / w11
+        e1 = self.bases[:, None, :, 0]
+        e2 = self.bases[:, None, :, 1]
+        return self.centers[:, None, :] + y1[:, :, None] * e1 + y2[:, :, None] * e2
+
+    def mesh(self, n_around: int = 32) -> tuple[np.ndarray, np.ndarray]:
+        """Closed triangle mesh of the tube with both end caps, faces wound outwards.
+
+        Returns:
+            vertices (M * n_around + 2, 3): the section rings, then the start and the end cap centres;
+            faces (2 * (M - 1) * n_around + 2 * n_around, 3) int64 vertex indices, counter-clockwise seen
+            from outside (normals point out of the tube).
+        """
+        rings = self.section_boundaries(n_around)
+        m, k = rings.shape[0], rings.shape[1]
+        vertices = np.concatenate([rings.reshape(-1, 3), self.centers[:1], self.centers[-1:]], axis=0)
+        ring = np.arange(k)
+        nxt = (ring + 1) % k
+        base = (np.arange(m - 1) * k)[:, None]
+        a, b = base + ring, base + nxt
+        c, d = b + k, a + k
+        tube = np.concatenate(
+            [np.stack([a, b, c], axis=-1).reshape(-1, 3), np.stack([a, c, d], axis=-1).reshape(-1, 3)]
+        )
+        start_center, end_center = m * k, m * k + 1
+        start = np.stack([np.full(k, start_center), nxt, ring], axis=1)
+        end_ring = (m - 1) * k
+        end = np.stack([np.full(k, end_center), end_ring + ring, end_ring + nxt], axis=1)
+        return vertices, np.concatenate([tube, start, end]).astype(np.int64)
+
+    def sample_surface(self, n_points: int, *, rng: np.random.Generator) -> np.ndarray:
+        """(n_points, 3) random points on the tube wall (uniform in phase index and angle), for plots."""
+        idx = rng.integers(0, self.n_sections - 1, size=n_points)
+        u = rng.random(n_points)
+        angle = rng.random(n_points) * 2.0 * math.pi
+        points = np.empty((n_points, 3))
+        for j in range(n_points):
+            points[j] = self._section_point(int(idx[j]), float(u[j]), float(angle[j]))
+        return points
+
+    def _section_point(self, index: int, weight: float, angle: float) -> np.ndarray:
+        """A wall point of the interpolated section (index, weight) at whitened angle `angle`."""
+        frame = self._interpolated_frame(index, weight)
+        (mx, my, mz), _, (e1x, e1y, e1z), (e2x, e2y, e2z), (w11, w12, w22) = frame
+        y2 = self.chi * math.sin(angle) / w22
+        y1 = (self.chi * math.cos(angle) - w12 * y2) / w11
+        return np.array((mx + y1 * e1x + y2 * e2x, my + y1 * e1y + y2 * e2y, mz + y1 * e1z + y2 * e2z))
+
+    # ------------------------------------------------------------------ point location
+
+    def locate(self, point: ArrayLike, phase_hint: float | None = None) -> SectionQuery:
+        """Find the section whose normal plane contains `point` and measure the point in it.
+
+        The section solves f(s) = (p - m(s)) . t(s) = 0 with f decreasing through zero (p lies behind the
+        planes before s and ahead of those after). With `phase_hint` the search walks from the hinted
+        section towards the sign change, at most `search_window` sections; without a hint, or when the walk
+        finds none, every sign change on the grid is examined and the one with the lowest level wins.
+        Between grid sections m, t, B and W are linearly interpolated (t and B re-orthonormalised) and the
+        interpolation weight solves f = 0 exactly (a quadratic).
+
+        A point behind the start plane (and on no section plane the search examined) gets region
+        "before_start" and is measured in section 0; beyond the end plane "after_end" with the last section.
+        There `local` is the in-plane part of p - m and `inside` is False (the end planes close the tube).
+
+        Args:
+            point: (3,) world position, m, finite.
+            phase_hint: previous phase, e.g. the last tick's `query.phase`.
+
+        Raises:
+            InvalidParameterError: point not a finite 3-vector (the caller validates in a control tick).
+        """
+        if isinstance(point, np.ndarray) and point.shape == (3,):
+            px, py, pz = point.tolist()
+        else:
+            try:
+                px, py, pz = (float(v) for v in np.asarray(point, dtype=float).reshape(-1))
+            except (TypeError, ValueError) as exc:
+                raise InvalidParameterError(f"point must be a finite (3,) position, got {point!r}") from exc
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+            raise InvalidParameterError(f"point must be finite, got ({px}, {py}, {pz})")
+        found = None
+        if phase_hint is not None and math.isfinite(phase_hint):
+            found = self._walk(px, py, pz, self._hint_index(float(phase_hint)))
+        if found is None:
+            found = self._global_search(np.array((px, py, pz)))
+        index, weight, region = found
+        return self._measure(px, py, pz, index, weight, region)
+
+    def _row(self, i: int) -> list[float]:
+        """Section i as Python floats: centre (3), tangent (3), e1 (3), w11, w12, w22, t.m, phase."""
+        row = self._rows[i]
+        if row is None:
+            row = self._rows[i] = self._row_array[i].tolist()
+        return row
+
+    def _hint_index(self, phase: float) -> int:
+        """Grid segment index (0 .. M-2) containing `phase` (clamped)."""
+        last = self.n_sections - 2
+        if self._uniform_step > 0.0:
+            i = int((phase - self._phase_list[0]) / self._uniform_step)
+        else:
+            i = bisect.bisect_right(self._phase_list, phase) - 1
+        return 0 if i < 0 else (last if i > last else i)
+
+    def _walk(self, px: float, py: float, pz: float, start: int) -> tuple[int, float, Region] | None:
+        """Scalar walk from segment `start` to the nearest decreasing sign change of f; None if not found."""
+        row = self._row
+        last = self.n_sections - 1
+        i = start
+        _, _, _, tx, ty, tz, _, _, _, _, _, _, off, _ = row(i)
+        f_lo = px * tx + py * ty + pz * tz - off
+        _, _, _, tx, ty, tz, _, _, _, _, _, _, off, _ = row(i + 1)
+        f_hi = px * tx + py * ty + pz * tz - off
+        steps = 0
+        window = self.search_window
+        if f_hi > 0.0:  # the point is ahead of plane i + 1: walk forwards
+            while True:
+                if f_lo >= 0.0 and f_hi <= 0.0:
+                    return i, self._segment_root(px, py, pz, i), "inside_span"
+                if i + 1 >= last:
+                    if f_hi <= self._end_tolerance:
+                        return last - 1, 1.0, "inside_span"
+                    return last - 1, 1.0, "after_end"
+                if steps >= window:
+                    return None
+                i += 1
+                steps += 1
+                f_lo = f_hi
+                _, _, _, tx, ty, tz, _, _, _, _, _, _, off, _ = row(i + 1)
+                f_hi = px * tx + py * ty + pz * tz - off
+        while True:  # f_hi <= 0: walk backwards until f_lo >= 0
+            if f_lo >= 0.0:
+                return i, self._segment_root(px, py, pz, i), "inside_span"
+            if i <= 0:
+                if f_lo >= -self._end_tolerance:
+                    return 0, 0.0, "inside_span"
+                return 0, 0.0, "before_start"
+            if steps >= window:
+                return None
+            i -= 1
+            steps += 1
+            f_hi = f_lo
+            _, _, _, tx, ty, tz, _, _, _, _, _, _, off, _ = row(i)
+            f_lo = px * tx + py * ty + pz * tz - off
+
+    def _segment_root(self, px: float, py: float, pz: float, i: int) -> float:
+        """Weight u in [0, 1] with (p - m(u)) . t(u) = 0 for the unnormalised linear interpolation."""
+        c0x, c0y, c0z, t0x, t0y, t0z = self._row(i)[:6]
+        c1x, c1y, c1z, t1x, t1y, t1z = self._row(i + 1)[:6]
+        dx, dy, dz = px - c0x, py - c0y, pz - c0z
+        gx, gy, gz = c1x - c0x, c1y - c0y, c1z - c0z
+        hx, hy, hz = t1x - t0x, t1y - t0y, t1z - t0z
+        a0 = dx * t0x + dy * t0y + dz * t0z
+        a1 = dx * hx + dy * hy + dz * hz - (gx * t0x + gy * t0y + gz * t0z)
+        a2 = -(gx * hx + gy * hy + gz * hz)
+        disc = a1 * a1 - 4.0 * a2 * a0
+        denominator = -a1 + math.sqrt(disc if disc > 0.0 else 0.0)
+        if denominator <= 0.0:
+            return 0.0
+        u = 2.0 * a0 / denominator
+        return 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+
+    def _global_search(self, point: np.ndarray) -> tuple[int, float, Region]:
+        """Examine every decreasing sign change of f on the grid; lowest level wins."""
+        f = self._snap_ends(self.tangents @ point - self._plane_offsets)
+        candidates = np.flatnonzero((f[:-1] >= 0.0) & (f[1:] <= 0.0))
+        if candidates.size == 1:
+            i = int(candidates[0])
+            return i, self._segment_root(*point.tolist(), i), "inside_span"
+        if 1 < candidates.size <= 16:  # a few: scalar path (numpy overhead dominates)
+            px, py, pz = point.tolist()
+            best_level, best_index, best_weight = math.inf, 0, 0.0
+            for i in candidates.tolist():
+                u = self._segment_root(px, py, pz, i)
+                level = self._scalar_level(px, py, pz, i, u)
+                if level < best_level:
+                    best_level, best_index, best_weight = level, i, u
+            return best_index, best_weight, "inside_span"
+        if candidates.size > 16:
+            weights, levels = self._levels_on_segments(
+                np.broadcast_to(point, (candidates.size, 3)), candidates
+            )
+            best = int(np.argmin(levels))
+            return int(candidates[best]), float(weights[best]), "inside_span"
+        last = self.n_sections - 1
+        if f[0] < 0.0 and f[-1] > 0.0:  # behind the start plane and ahead of the end plane: nearer cap
+            _, start_level = self._levels_on_segments(point[None, :], np.array([0]), np.array([0.0]))
+            _, end_level = self._levels_on_segments(point[None, :], np.array([last - 1]), np.array([1.0]))
+            if start_level[0] <= end_level[0]:
+                return 0, 0.0, "before_start"
+            return last - 1, 1.0, "after_end"
+        if f[0] < 0.0:
+            return 0, 0.0, "before_start"
+        return last - 1, 1.0, "after_end"
+
+    def _scalar_level(self, px: float, py: float, pz: float, i: int, u: float) -> float:
+        """Level of p on the section interpolated at (i, u), Python floats."""
+        (mx, my, mz), _, (ex, ey, ez), (fx, fy, fz), (w11, w12, w22) = self._interpolated_frame(i, u)
+        dx, dy, dz = px - mx, py - my, pz - mz
+        y1 = dx * ex + dy * ey + dz * ez
+        y2 = dx * fx + dy * fy + dz * fz
+        z1 = w11 * y1 + w12 * y2
+        z2 = w22 * y2
+        return math.sqrt(z1 * z1 + z2 * z2) / self.chi
+
+    def _snap_ends(self, f: np.ndarray) -> np.ndarray:
+        """Plane distances f (..., M) with round-off outside the end planes snapped onto them (in place)."""
+        tol = self._end_tolerance
+        first, last = f[..., 0], f[..., -1]
+        first[(first < 0.0) & (first >= -tol)] = 0.0
+        last[(last > 0.0) & (last <= tol)] = 0.0
+        return f
+
+    def _interpolated_frame(self, i: int, u: float) -> tuple[tuple[float, float, float], ...]:
+        """Interpolated (centre, unit tangent, e1, e2, (w11, w12, w22)) between sections i and i + 1."""
+        v = 1.0 - u
+        c0x, c0y, c0z, t0x, t0y, t0z, a0x, a0y, a0z, w0a, w0b, w0c, _, _ = self._row(i)
+        c1x, c1y, c1z, t1x, t1y, t1z, a1x, a1y, a1z, w1a, w1b, w1c, _, _ = self._row(i + 1)
+        mx, my, mz = v * c0x + u * c1x, v * c0y + u * c1y, v * c0z + u * c1z
+        tx, ty, tz = v * t0x + u * t1x, v * t0y + u * t1y, v * t0z + u * t1z
+        n = 1.0 / math.sqrt(tx * tx + ty * ty + tz * tz)
+        tx, ty, tz = tx * n, ty * n, tz * n
+        ex, ey, ez = v * a0x + u * a1x, v * a0y + u * a1y, v * a0z + u * a1z
+        d = ex * tx + ey * ty + ez * tz
+        ex, ey, ez = ex - d * tx, ey - d * ty, ez - d * tz
+        n = 1.0 / math.sqrt(ex * ex + ey * ey + ez * ez)
+        ex, ey, ez = ex * n, ey * n, ez * n
+        fx, fy, fz = ty * ez - tz * ey, tz * ex - tx * ez, tx * ey - ty * ex
+        w = (v * w0a + u * w1a, v * w0b + u * w1b, v * w0c + u * w1c)
+        return (mx, my, mz), (tx, ty, tz), (ex, ey, ez), (fx, fy, fz), w
+
+    def _measure(self, px: float, py: float, pz: float, i: int, u: float, region: Region) -> SectionQuery:
+        """Build the SectionQuery of point p on the section interpolated at (i, u)."""
+        frame = self._interpolated_frame(i, u)
+        (mx, my, mz), (tx, ty, tz), (ex, ey, ez), (fx, fy, fz), (w11, w12, w22) = frame
+        dx, dy, dz = px - mx, py - my, pz - mz
+        y1 = dx * ex + dy * ey + dz * ez
+        y2 = dx * fx + dy * fy + dz * fz
+        z1 = w11 * y1 + w12 * y2
+        z2 = w22 * y2
+        # rows of W B^T
+        r1x, r1y, r1z = w11 * ex + w12 * fx, w11 * ey + w12 * fy, w11 * ez + w12 * fz
+        r2x, r2y, r2z = w22 * fx, w22 * fy, w22 * fz
+        chi = self.chi
+        radius = math.sqrt(z1 * z1 + z2 * z2)
+        level = radius / chi
+        if radius > 0.0:
+            g1 = -z1 / (radius * chi)
+            g2 = -z2 / (radius * chi)
+        else:
+            g1 = g2 = 0.0
+        phases = self._phase_list
+        phase = (1.0 - u) * phases[i] + u * phases[i + 1]
+        data = np.array(
+            (
+                mx, my, mz, tx, ty, tz,
+                ex, fx, ey, fy, ez, fz,
+                w11, w12, 0.0, w22,
+                y1, y2,
+                g1 * r1x + g2 * r2x, g1 * r1y + g2 * r2y, g1 * r1z + g2 * r2z,
+                r1x, r1y, r1z, r2x, r2y, r2z,
+            )
+        )  # fmt: skip
+        return SectionQuery(
+            phase=phase,
+            index=i,
+            region=region,
+            center=data[0:3],
+            tangent=data[3:6],
+            basis=data[6:12].reshape(3, 2),
+            whitening=data[12:16].reshape(2, 2),
+            local=data[16:18],
+            level=level,
+            margin=1.0 - level,
+            margin_gradient=data[18:21],
+            inside=level <= 1.0 and region == "inside_span",
+            world_whitening=data[21:27].reshape(2, 3),
+            weight=u,
+        )
+
+    def _levels_on_segments(
+        self, points: np.ndarray, segments: np.ndarray, weights: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Vectorised: interpolation weights and levels of points (K, 3) on segments (K,).
+
+        With `weights` None the weight solves f = 0 on each segment (the segment must bracket a root).
+        """
+        i0, i1 = segments, segments + 1
+        c0, c1 = self.centers[i0], self.centers[i1]
+        t0, t1 = self.tangents[i0], self.tangents[i1]
+        if weights is None:
+            d = points - c0
+            g = c1 - c0
+            h = t1 - t0
+            a0 = np.einsum("ij,ij->i", d, t0)
+            a1 = np.einsum("ij,ij->i", d, h) - np.einsum("ij,ij->i", g, t0)
+            a2 = -np.einsum("ij,ij->i", g, h)
+            disc = np.maximum(a1 * a1 - 4.0 * a2 * a0, 0.0)
+            denominator = -a1 + np.sqrt(disc)
+            safe = denominator > 0.0
+            weights = np.where(safe, 2.0 * a0 / np.where(safe, denominator, 1.0), 0.0)
+            weights = np.clip(weights, 0.0, 1.0)
+        u = weights[:, None]
+        v = 1.0 - u
+        center = v * c0 + u * c1
+        tangent = v * t0 + u * t1
+        tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+        e1 = v * self.bases[i0, :, 0] + u * self.bases[i1, :, 0]
+        e1 -= np.einsum("ij,ij->i", e1, tangent)[:, None] * tangent
+        e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+        e2 = np.cross(tangent, e1)
+        w = v[:, :, None] * self.whitenings[i0] + u[:, :, None] * self.whitenings[i1]
+        offset = points - center
+        y1 = np.einsum("ij,ij->i", offset, e1)
+        y2 = np.einsum("ij,ij->i", offset, e2)
+        z1 = w[:, 0, 0] * y1 + w[:, 0, 1] * y2
+        z2 = w[:, 1, 1] * y2
+        return weights, np.sqrt(z1 * z1 + z2 * z2) / self.chi
+
+    def levels(self, points: ArrayLike, *, chunk: int = 4096) -> np.ndarray:
+        """(P,) level of each point on its section (lowest over all sections whose plane holds it).
+
+        Points on no section plane (behind the start or beyond the end) get +inf. Vectorised in chunks.
+        """
+        pts = _as_float_array("points", points, "(P, 3)")
+        if pts.ndim == 1 and pts.shape == (3,):
+            pts = pts[None, :]
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise InvalidParameterError(f"points must have shape (P, 3), got {pts.shape}")
+        if not np.isfinite(pts).all():
+            raise InvalidParameterError("points must be finite; found NaN or inf")
+        result = np.full(pts.shape[0], np.inf)
+        for start in range(0, pts.shape[0], chunk):
+            block = pts[start : start + chunk]
+            f = self._snap_ends(block @ self.tangents.T - self._plane_offsets)  # (K, M)
+            rows, segments = np.nonzero((f[:, :-1] >= 0.0) & (f[:, 1:] <= 0.0))
+            if rows.size == 0:
+                continue
+            _, lv = self._levels_on_segments(block[rows], segments)
+            best = np.full(block.shape[0], np.inf)
+            np.minimum.at(best, rows, lv)
+            result[start : start + chunk] = best
+        return result
+
+    def contains(self, points: ArrayLike) -> np.ndarray:
+        """(P,) bool: the point lies on some section plane within that section's wall (level <= 1)."""
+        return self.levels(points) <= 1.0
+
+    # ------------------------------------------------------------------ constraint rows
+
+    def _polygon(self, n_sides: int) -> tuple[np.ndarray, float]:
+        cached = self._polygon_cache.get(n_sides)
+        if cached is None:
+            if not (isinstance(n_sides, int) and n_sides >= 3):
+                raise InvalidParameterError(f"n_sides must be an integer >= 3, got {n_sides!r}")
+            angles = 2.0 * math.pi * np.arange(n_sides) / n_sides
+            directions = np.ascontiguousarray(np.stack([np.cos(angles), np.sin(angles)], axis=1))
+            cached = (directions, self.chi * math.cos(math.pi / n_sides))
+            self._polygon_cache[n_sides] = cached
+        return cached
+
+    def polytope_rows(self, query: SectionQuery, n_sides: int = 8) -> tuple[np.ndarray, np.ndarray]:
+        """Half-spaces A p <= b of the n-gon inscribed in the section ellipse, in world coordinates.
+
+        Row k is a_k^T W B^T (p - m) <= chi cos(pi / n) with a_k = (cos 2 pi k / n, sin 2 pi k / n): in
+        whitened coordinates a regular n-gon whose vertices lie on the circle of radius chi, so every point
+        of the section plane satisfying all rows is inside the ellipse. Rows are orthogonal to the tangent
+        (the polytope is a prism along t) and not normalised: row norms are 1/m (|A p - b| / ||A_k|| is
+        a distance in m).
+
+        Returns:
+            A (n_sides, 3) 1/m, b (n_sides,).
+        """
+        directions, rhs = self._polygon(n_sides)
+        a = directions @ query.world_whitening
+        return a, a @ query.center + rhs
+
+    def polytope_rows_into(self, query: SectionQuery, a_out: np.ndarray, b_out: np.ndarray) -> None:
+        """`polytope_rows` written into preallocated a_out (n, 3) and b_out (n,); n_sides = a_out.shape[0]."""
+        directions, rhs = self._polygon(a_out.shape[0])
+        np.matmul(directions, query.world_whitening, out=a_out)
+        np.matmul(a_out, query.center, out=b_out)
+        b_out += rhs
+
+    def barrier_row(self, query: SectionQuery) -> tuple[np.ndarray, float]:
+        """Smooth barrier h(p) = chi^2 - y^T S^-1 y (>= 0 inside the wall) and its world gradient (3,), 1/m.
+
+        The section is held fixed: grad h = -2 B W^T W y.
+        """
+        z = query.whitening @ query.local
+        h = self.chi * self.chi - float(z @ z)
+        return -2.0 * (z @ query.world_whitening), h
+
+    def end_cap_row(self, query: SectionQuery | None = None) -> tuple[np.ndarray, float]:
+        """The end plane as a half-space a^T p <= b: a = t(1) (3,), b = t(1) . m(1). `query` is unused."""
+        return self.tangents[-1].copy(), float(self._plane_offsets[-1])
+
+    def start_cap_row(self, query: SectionQuery | None = None) -> tuple[np.ndarray, float]:
+        """The start plane as a half-space a^T p <= b: a = -t(0) (3,), b = -t(0) . m(0). `query` is unused."""
+        return -self.tangents[0], -float(self._plane_offsets[0])
+
+    def exact_conic_constraint(self, query: SectionQuery) -> tuple[np.ndarray, np.ndarray]:
+        """Second-order cone of the exact section: ||L p - c|| <= chi, L = W B^T (2, 3), c = L m (2,).
+
+        For a reference solver (clarabel, casadi): with p = p0 + J_p v dt this is ||L J_p dt v + L p0 - c||
+        <= chi, the exact (non-linearised) section constraint.
+        """
+        lin = query.world_whitening.copy()
+        return lin, lin @ query.center
+
+
+def _check_sections(n_sections: int) -> int:
+    if isinstance(n_sections, bool) or not isinstance(n_sections, (int, np.integer)) or n_sections < 2:
+        raise InvalidParameterError(f"n_sections must be an integer >= 2, got {n_sections!r}")
+    return int(n_sections)
+
+
+def _symmetric_pd_inverse(cov: np.ndarray) -> np.ndarray:
+    """Vectorised inverse of (M, 3, 3) symmetric positive definite matrices (adjugate formula).
+
+    Raises:
+        InvalidParameterError: a matrix is not symmetric (relative 1e-9) or not positive definite
+            (Sylvester's criterion on the leading minors).
+    """
+    scale = np.abs(cov).max(axis=(1, 2))
+    asym = np.abs(cov - cov.transpose(0, 2, 1)).max(axis=(1, 2))
+    bad = np.flatnonzero(asym > 1e-9 * scale)
+    if bad.size:
+        raise InvalidParameterError(
+            f"covariances must be symmetric; covariances[{int(bad[0])}] differs from its transpose by "
+            f"{float(asym[bad[0]]):.3g}"
+        )
+    c = 0.5 * (cov + cov.transpose(0, 2, 1))
+    a, b, cc = c[:, 0, 0], c[:, 0, 1], c[:, 0, 2]
+    d, e, f = c[:, 1, 1], c[:, 1, 2], c[:, 2, 2]
+    cof00 = d * f - e * e
+    cof01 = cc * e - b * f
+    cof02 = b * e - cc * d
+    det = a * cof00 + b * cof01 + cc * cof02
+    minor2 = a * d - b * b
+    tiny = 1e-15 * np.maximum(scale, 1e-300)
+    not_pd = (a <= tiny) | (minor2 <= tiny * tiny) | (det <= tiny**3)
+    if not_pd.any():
+        k = int(np.flatnonzero(not_pd)[0])
+        eig = np.linalg.eigvalsh(c[k])
+        raise InvalidParameterError(
+            f"covariances must be positive definite; covariances[{k}] has eigenvalues {eig.tolist()} "
+            f"(add a variance floor or regularise the model)"
+        )
+    inv = np.empty_like(c)
+    inv[:, 0, 0] = cof00
+    inv[:, 0, 1] = inv[:, 1, 0] = cof01
+    inv[:, 0, 2] = inv[:, 2, 0] = cof02
+    inv[:, 1, 1] = a * f - cc * cc
+    inv[:, 1, 2] = inv[:, 2, 1] = b * cc - a * e
+    inv[:, 2, 2] = minor2
+    inv /= det[:, None, None]
+    return inv

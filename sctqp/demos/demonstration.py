@@ -1,0 +1,346 @@
+"""End-effector demonstrations: validation, phase normalisation, resampling and file io.
+
+A demonstration is a time-stamped sequence of 3-D end-effector positions, recorded at any rate and for any
+duration. The phase of a sample is its normalised time, ``s = (t - t_0) / (t_T - t_0)``, so every
+demonstration runs from s = 0 to s = 1. :meth:`DemonstrationSet.resample` brings all demonstrations to one
+common phase grid by linear interpolation in phase (each axis separately), which keeps the first and last
+samples exactly.
+
+File formats
+------------
+CSV (``save_csv`` / ``load_csv``): one header line ``demo,t,x,y,z`` and one row per sample. ``demo`` is the
+demonstration's name (any text without commas); ``t`` is the time stamp in seconds (any origin, strictly
+increasing within a demonstration); ``x, y, z`` are positions in metres in the robot base frame. Rows of one
+demonstration need not be contiguous: samples are grouped by name, in file order, and the demonstrations
+appear in the order their names first occur. Blank lines and lines starting with ``#`` are ignored. Extra
+columns after ``z`` are ignored, so a recorder may log more (e.g. orientation).
+
+NPZ (``save_npz`` / ``load_npz``): arrays ``names`` (n_demos,) str, ``lengths`` (n_demos,) int, ``times``
+(sum T_i,) float64 and ``positions`` (sum T_i, 3) float64, the demonstrations concatenated in order.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import os
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import overload
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
+
+CSV_HEADER: tuple[str, ...] = ("demo", "t", "x", "y", "z")
+
+
+def _label(name: str, index: int | None) -> str:
+    if index is None:
+        return f"demonstration {name!r}"
+    return f"demonstration {index} ({name!r})"
+
+
+def _validated_arrays(
+    times: ArrayLike, positions: ArrayLike, name: str, index: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return float64 copies of (times (T,), positions (T, 3)) or raise naming the demonstration."""
+    label = _label(name, index)
+    try:
+        t = np.array(times, dtype=np.float64)
+        p = np.array(positions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidDemonstrationError(
+            f"{label}: times and positions must be numeric arrays ({exc})"
+        ) from exc
+    if t.ndim != 1:
+        raise InvalidDemonstrationError(f"{label}: times must have shape (T,), got shape {t.shape}")
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InvalidDemonstrationError(f"{label}: positions must have shape (T, 3), got shape {p.shape}")
+    if t.shape[0] != p.shape[0]:
+        raise InvalidDemonstrationError(
+            f"{label}: {t.shape[0]} time stamps but {p.shape[0]} positions; they must have the same length"
+        )
+    if t.shape[0] < 2:
+        raise InvalidDemonstrationError(f"{label}: has {t.shape[0]} sample(s); at least 2 are needed")
+    bad_rows = np.flatnonzero(~(np.isfinite(t) & np.all(np.isfinite(p), axis=1)))
+    if bad_rows.size:
+        shown = ", ".join(str(r) for r in bad_rows[:5]) + (" ..." if bad_rows.size > 5 else "")
+        raise InvalidDemonstrationError(
+            f"{label}: {bad_rows.size} row(s) contain NaN or inf (rows {shown}); all values must be finite"
+        )
+    steps = np.diff(t)
+    bad_steps = np.flatnonzero(steps <= 0.0)
+    if bad_steps.size:
+        r = int(bad_steps[0])
+        raise InvalidDemonstrationError(
+            f"{label}: time stamps must be strictly increasing, but t[{r + 1}] = {t[r + 1]!r} <= "
+            f"t[{r}] = {t[r]!r} ({bad_steps.size} non-increasing step(s))"
+        )
+    return t, p
+
+
+@dataclass(frozen=True)
+class Demonstration:
+    """One demonstration: ``times`` (T,) s strictly increasing, T >= 2; ``positions`` (T, 3) m, finite."""
+
+    times: np.ndarray
+    positions: np.ndarray
+    name: str = "demo"
+
+    def __post_init__(self) -> None:
+        t, p = _validated_arrays(self.times, self.positions, str(self.name))
+        t.flags.writeable = False
+        p.flags.writeable = False
+        object.__setattr__(self, "times", t)
+        object.__setattr__(self, "positions", p)
+        object.__setattr__(self, "name", str(self.name))
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.times.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Time from the first to the last sample (s)."""
+        return float(self.times[-1] - self.times[0])
+
+    @property
+    def phases(self) -> np.ndarray:
+        """(T,) phase of each sample, s = (t - t_0) / (t_T - t_0) in [0, 1]; exactly 0 and 1 at the ends."""
+        s = (self.times - self.times[0]) / (self.times[-1] - self.times[0])
+        s[-1] = 1.0
+        return s
+
+    def resample(self, phases: ArrayLike) -> np.ndarray:
+        """Positions (Q, 3) at the given phases in [0, 1], linear interpolation in phase."""
+        q = np.asarray(phases, dtype=np.float64)
+        s = self.phases
+        return np.stack([np.interp(q, s, self.positions[:, k]) for k in range(3)], axis=-1)
+
+
+class DemonstrationSet(Sequence[Demonstration]):
+    """An ordered, immutable collection of demonstrations (at least one)."""
+
+    def __init__(self, demonstrations: Sequence[Demonstration]):
+        demos = list(demonstrations)
+        if not demos:
+            raise InvalidDemonstrationError("a demonstration set needs at least 1 demonstration, got 0")
+        for i, d in enumerate(demos):
+            if not isinstance(d, Demonstration):
+                raise InvalidDemonstrationError(
+                    f"demonstration {i}: expected a Demonstration, got {type(d).__name__}"
+                )
+        self._demos: tuple[Demonstration, ...] = tuple(demos)
+
+    # --- Sequence protocol ---------------------------------------------------------------------------------
+    @overload
+    def __getitem__(self, index: int) -> Demonstration: ...
+    @overload
+    def __getitem__(self, index: slice) -> DemonstrationSet: ...
+    def __getitem__(self, index: int | slice) -> Demonstration | DemonstrationSet:
+        if isinstance(index, slice):
+            return DemonstrationSet(self._demos[index])
+        return self._demos[index]
+
+    def __len__(self) -> int:
+        return len(self._demos)
+
+    def __iter__(self) -> Iterator[Demonstration]:
+        return iter(self._demos)
+
+    def __repr__(self) -> str:
+        lengths = [d.n_samples for d in self._demos]
+        return f"DemonstrationSet(n_demos={len(self)}, samples={min(lengths)}..{max(lengths)})"
+
+    @property
+    def names(self) -> list[str]:
+        return [d.name for d in self._demos]
+
+    # --- construction --------------------------------------------------------------------------------------
+    @classmethod
+    def from_arrays(
+        cls,
+        positions: Sequence[ArrayLike],
+        times: Sequence[ArrayLike] | None = None,
+        rate: float | None = None,
+        names: Sequence[str] | None = None,
+    ) -> DemonstrationSet:
+        """Build a set from per-demo position arrays (T_i, 3).
+
+        Give either ``times`` (one (T_i,) array of time stamps in s per demo) or ``rate`` (Hz, common to all
+        demos: t = arange(T_i) / rate). ``names`` default to ``demo_00``, ``demo_01``, ...
+        """
+        positions = list(positions)
+        n = len(positions)
+        if n == 0:
+            raise InvalidDemonstrationError("from_arrays needs at least 1 position array, got 0")
+        if (times is None) == (rate is None):
+            raise InvalidParameterError(
+                "from_arrays: give exactly one of `times` (per-demo stamps) or `rate` (Hz)"
+            )
+        if names is None:
+            names = [f"demo_{i:02d}" for i in range(n)]
+        names = [str(x) for x in names]
+        if len(names) != n:
+            raise InvalidParameterError(f"from_arrays: {len(names)} names for {n} demonstrations")
+        if times is not None:
+            times = list(times)
+            if len(times) != n:
+                raise InvalidDemonstrationError(
+                    f"from_arrays: {len(times)} time arrays for {n} position arrays; "
+                    "give one per demonstration"
+                )
+        else:
+            rate = float(rate)  # type: ignore[arg-type]
+            if not np.isfinite(rate) or rate <= 0.0:
+                raise InvalidParameterError(
+                    f"from_arrays: rate must be a finite positive number (Hz), got {rate}"
+                )
+        demos = []
+        for i in range(n):
+            p = positions[i]
+            if times is not None:
+                t = times[i]
+            else:
+                p_arr = np.asarray(p)
+                length = p_arr.shape[0] if p_arr.ndim >= 1 else 0
+                t = np.arange(length, dtype=np.float64) / rate
+            t_arr, p_arr = _validated_arrays(t, p, names[i], i)
+            demos.append(Demonstration(t_arr, p_arr, names[i]))
+        return cls(demos)
+
+    # --- checks and resampling -----------------------------------------------------------------------------
+    def require_spread(self, minimum: int = 2) -> None:
+        """Raise when fewer than ``minimum`` demonstrations are present (a spread cannot be estimated)."""
+        if len(self) < minimum:
+            raise InvalidDemonstrationError(
+                f"{len(self)} demonstration(s) given ({', '.join(repr(n) for n in self.names)}); at least "
+                f"{minimum} are needed to estimate how the demonstrations vary"
+            )
+
+    def resample(self, n_phases: int) -> tuple[np.ndarray, np.ndarray]:
+        """Common phase grid (n_phases,) = linspace(0, 1) and positions (n_demos, n_phases, 3) on it.
+
+        Linear interpolation in phase: the first and last samples of every demonstration are kept exactly.
+        """
+        if int(n_phases) != n_phases or n_phases < 2:
+            raise InvalidParameterError(f"n_phases must be an integer >= 2, got {n_phases!r}")
+        grid = np.linspace(0.0, 1.0, int(n_phases))
+        out = np.empty((len(self), int(n_phases), 3))
+        for i, d in enumerate(self._demos):
+            out[i] = d.resample(grid)
+        return grid, out
+
+    # --- io ------------------------------------------------------------------------------------------------
+    def save_npz(self, path: str | os.PathLike[str]) -> None:
+        """Write the set to ``path`` (.npz; layout in the module docstring)."""
+        np.savez(
+            path,
+            names=np.array(self.names, dtype=str),
+            lengths=np.array([d.n_samples for d in self._demos], dtype=np.int64),
+            times=np.concatenate([d.times for d in self._demos]),
+            positions=np.concatenate([d.positions for d in self._demos], axis=0),
+        )
+
+    @classmethod
+    def load_npz(cls, path: str | os.PathLike[str]) -> DemonstrationSet:
+        """Read a set written by :meth:`save_npz`; bad demonstrations raise InvalidDemonstrationError."""
+        with np.load(path, allow_pickle=False) as data:
+            missing = {"names", "lengths", "times", "positions"} - set(data.files)
+            if missing:
+                raise InvalidDemonstrationError(
+                    f"{os.fspath(path)}: missing array(s) {sorted(missing)}; expected names, lengths, times, "
+                    "positions"
+                )
+            names = [str(x) for x in data["names"]]
+            lengths = np.asarray(data["lengths"], dtype=np.int64)
+            times = np.asarray(data["times"], dtype=np.float64)
+            positions = np.asarray(data["positions"], dtype=np.float64)
+        if (
+            len(names) != lengths.shape[0]
+            or lengths.sum() != times.shape[0]
+            or times.shape[0] != positions.shape[0]
+        ):
+            raise InvalidDemonstrationError(
+                f"{os.fspath(path)}: inconsistent sizes: {len(names)} names, "
+                f"{lengths.shape[0]} lengths summing "
+                f"to {int(lengths.sum())}, {times.shape[0]} times, {positions.shape[0]} positions"
+            )
+        bounds = np.concatenate([[0], np.cumsum(lengths)])
+        return cls.from_arrays(
+            [positions[a:b] for a, b in itertools.pairwise(bounds)],
+            times=[times[a:b] for a, b in itertools.pairwise(bounds)],
+            names=names,
+        )
+
+    def save_csv(self, path: str | os.PathLike[str], *, decimals: int | None = None) -> None:
+        """Write the set as CSV with columns demo,t,x,y,z (layout in the module docstring).
+
+        ``decimals=None`` writes the shortest text that reads back to the same float64 (exact round trip);
+        an integer writes that many digits after the point (e.g. 7: 0.1 um, 0.1 us), giving smaller files.
+        """
+        for d in self._demos:
+            if "," in d.name or "\n" in d.name:
+                raise InvalidParameterError(
+                    f"demonstration name {d.name!r} cannot be written to CSV (comma/newline)"
+                )
+        if decimals is None:
+
+            def fmt(v: float) -> str:
+                return repr(float(v))
+        else:
+            spec = f".{int(decimals)}f"
+
+            def fmt(v: float) -> str:
+                return format(float(v), spec)
+
+        with open(path, "w", newline="") as f:
+            f.write(",".join(CSV_HEADER) + "\n")
+            for d in self._demos:
+                for t, p in zip(d.times.tolist(), d.positions.tolist(), strict=True):
+                    f.write(f"{d.name},{fmt(t)},{fmt(p[0])},{fmt(p[1])},{fmt(p[2])}\n")
+
+    @classmethod
+    def load_csv(cls, path: str | os.PathLike[str]) -> DemonstrationSet:
+        """Read a CSV with header demo,t,x,y,z; a missing or non-numeric value raises, naming the row."""
+        where = os.fspath(path)
+        groups: dict[str, list[list[float]]] = {}
+        with open(path, newline="") as f:
+            rows = (
+                (number, row)
+                for number, row in enumerate(csv.reader(f), start=1)
+                if row and "".join(row).strip() and not row[0].lstrip().startswith("#")
+            )
+            try:
+                header_line, header = next(rows)
+            except StopIteration:
+                raise InvalidDemonstrationError(
+                    f"{where}: empty file; expected a header demo,t,x,y,z"
+                ) from None
+            header = [h.strip().lower() for h in header]
+            if tuple(header[:5]) != CSV_HEADER:
+                raise InvalidDemonstrationError(
+                    f"{where}: line {header_line}: header must start with demo,t,x,y,z, "
+                    f"got {','.join(header)}"
+                )
+            for number, row in rows:
+                name = row[0].strip()
+                if len(row) < 5:
+                    raise InvalidDemonstrationError(
+                        f"{where}: line {number} (demonstration {name!r}): {len(row)} columns, "
+                        "need 5 (demo,t,x,y,z)"
+                    )
+                try:
+                    values = [float(v) for v in row[1:5]]
+                except ValueError:
+                    raise InvalidDemonstrationError(
+                        f"{where}: line {number} (demonstration {name!r}): non-numeric value in {row[1:5]}"
+                    ) from None
+                groups.setdefault(name, []).append(values)
+        if not groups:
+            raise InvalidDemonstrationError(f"{where}: no samples after the header")
+        names = list(groups)
+        arrays = [np.asarray(groups[n], dtype=np.float64) for n in names]
+        return cls.from_arrays([a[:, 1:4] for a in arrays], times=[a[:, 0] for a in arrays], names=names)

@@ -1,0 +1,473 @@
+"""Kernelized Movement Primitives (Huang et al. 2019) with via-points and null-space corrections.
+
+Notation (D output dimensions, N reference points, Q query phases):
+
+- kernel: squared exponential k(s, s') = exp(-(s - s')^2 / (2 l^2)), l = ``length_scale`` (phase units);
+  entries below ``KERNEL_THRESHOLD`` = 1e-16 are set to zero (subnormals slow the Cholesky factorisation down
+  several times and change nothing measurable);
+- K = [k(s_i, s_j)] kron I_D (ND, ND), Sigma = blockdiag(Sigma_n), mu = [mu_1; ...; mu_N] (ND,);
+  state ordering: entry n * D + d is dimension d of reference point n;
+- mean (eq. 1):  m(s*) = k* (K + lambda Sigma)^-1 mu, with k* = [k(s*, s_1) ... k(s*, s_N)] kron I_D;
+- covariance:    C(s*) = c (k(s*, s*) I_D - k* (K + lambda_c Sigma)^-1 k*^T), c = ``covariance_scale``.
+
+Covariance scale. The bracket R(s) is the posterior covariance of a kernel regression whose observation noise
+is lambda_c Sigma_n. When lambda_c Sigma is small next to K it is roughly lambda_c Sigma(s) times a leverage
+factor that depends on how many reference points lie within the kernel's reach of s: it doubles near the ends
+of [0, 1], where there are half as many neighbours, and so would widen the cylinder at the grasp. Peers use a
+plain scale, c R(s) with c = N / lambda_c or a free value: pass a number as ``covariance_scale`` to get
+exactly that. ``covariance_scale="calibrated"`` (default) divides the leverage out and fits one scalar:
+
+    C(s) = c R(s) / r0(s),   r0(s) = 1 - k(s) (K_1 + lambda_c sigma0^2 I)^-1 k(s)^T,
+
+where r0 is the same formula for a homoscedastic reference (scalar kernel matrix K_1 (N, N), sigma0^2 the
+geometric mean of tr(Sigma_n) / D), i.e. the pure effect of where the reference phases lie, and c is the
+weighted least-squares fit of c R(s_n) / r0(s_n) to Sigma_n with weights 1 / ||Sigma_n||_F^2 (a relative fit,
+so the narrow sections count as much as the wide ones). :meth:`KMP.covariance_reproduction_error` reports the
+relative Frobenius error per reference point. c, sigma0 and the correction gain are computed once at
+construction and kept when via-points are added, so a via-point's small covariance shows as a narrowing of
+C(s).
+
+Null-space corrections (paper eq. 2). With w_c = alpha * integral u dt the accumulated command of correction c
+applied at phase s_hat_c,
+
+    m(s*) = k* (K + lambda Sigma)^-1 mu + sum_c P(s*, s_hat_c) w_c,
+    P(s*, s_hat) = k(s*, s_hat) I_D - k* (K + lambda Sigma)^-1 K_hat,   K_hat = [k(s_n, s_hat)] kron I_D.
+
+alpha is set from ``correction_speed`` (m/s): alpha = correction_speed / max_s ||P(s, s)||_2 (spectral norm,
+maximum over 201 phases in [0, 1], computed once at construction), so a unit command held for 1 s moves the
+mean by ``correction_speed`` metres at the phase where the demonstrations vary the most (along its main axis
+of variation), and proportionally less where they agree. C(s) is unchanged by corrections.
+"""
+
+from __future__ import annotations
+
+import copy as _copy
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike
+
+from sctqp.demos import DemonstrationSet
+from sctqp.errors import CorrectionStateError, InvalidParameterError
+from sctqp.learning.cholesky import border_factor, cho_solve_lower, cholesky_lower, modify_factor
+from sctqp.learning.reference import ReferenceDistribution, fit_reference_distribution
+
+KERNEL_THRESHOLD = 1e-16
+
+#: Default hyper-parameters, chosen so that the calibrated covariance reproduces the bundled demos' GMR
+#: covariances (see tests/test_kmp.py for the tolerance reached).
+DEFAULT_LENGTH_SCALE = 0.05
+DEFAULT_REGULARIZATION = 0.1
+DEFAULT_COVARIANCE_REGULARIZATION = 0.1
+DEFAULT_CORRECTION_SPEED = 0.05  # m/s
+
+_NORMALISATION_GRID = 201
+
+
+@dataclass
+class _Correction:
+    phase: float
+    solved: np.ndarray  # (N, D, D): (K + lambda Sigma)^-1 K_hat, block n holds rows n*D..n*D+D-1
+    amount: np.ndarray  # (D,) w_c = alpha * integral u dt (m)
+
+
+def _finite_phases(phases: ArrayLike, what: str = "phases") -> np.ndarray:
+    s = np.atleast_1d(np.asarray(phases, dtype=np.float64))
+    if s.ndim != 1:
+        raise InvalidParameterError(f"{what} must be a scalar or a 1-D array, got shape {s.shape}")
+    if not np.all(np.isfinite(s)):
+        raise InvalidParameterError(f"{what} must be finite, got {s[~np.isfinite(s)][:3]}")
+    return s
+
+
+def _positive(value: float, name: str) -> float:
+    v = float(value)
+    if not math.isfinite(v) or v <= 0.0:
+        raise InvalidParameterError(f"{name} must be a finite positive number, got {value!r}")
+    return v
+
+
+class KMP:
+    """KMP with a scalar phase input and D-dimensional output; via-points and null-space corrections.
+
+    Parameters: ``length_scale`` l of the squared-exponential kernel (phase units), ``regularization`` lambda
+    (mean), ``covariance_regularization`` lambda_c, ``covariance_scale`` c or "calibrated",
+    ``correction_speed`` (m/s, see the module docstring). Cost: one Cholesky factorisation of an (ND, ND)
+    matrix (two when lambda != lambda_c) at construction.
+    """
+
+    def __init__(
+        self,
+        reference: ReferenceDistribution,
+        *,
+        length_scale: float = DEFAULT_LENGTH_SCALE,
+        regularization: float = DEFAULT_REGULARIZATION,
+        covariance_regularization: float = DEFAULT_COVARIANCE_REGULARIZATION,
+        covariance_scale: float | Literal["calibrated"] = "calibrated",
+        correction_speed: float = DEFAULT_CORRECTION_SPEED,
+    ):
+        if not isinstance(reference, ReferenceDistribution):
+            raise InvalidParameterError(
+                f"reference must be a ReferenceDistribution, got {type(reference).__name__}"
+            )
+        self.length_scale = _positive(length_scale, "length_scale")
+        self.regularization = _positive(regularization, "regularization")
+        self.covariance_regularization = _positive(covariance_regularization, "covariance_regularization")
+        self.correction_speed = _positive(correction_speed, "correction_speed")
+        self._inv_two_l2 = 1.0 / (2.0 * self.length_scale**2)
+        self.original_reference = reference
+        self.reference = reference
+        self.dim = reference.dim
+        self._eye = np.eye(self.dim)
+        self._refactorise()
+        if isinstance(covariance_scale, str):
+            if covariance_scale != "calibrated":
+                raise InvalidParameterError(
+                    f"covariance_scale must be a positive number or 'calibrated', got {covariance_scale!r}"
+                )
+            traces = np.trace(reference.covariances, axis1=1, axis2=2) / self.dim
+            self._leverage_noise = self.covariance_regularization * float(np.exp(np.mean(np.log(traces))))
+            k1 = self.kernel(reference.phases, reference.phases)
+            self._factor_leverage: np.ndarray | None = cholesky_lower(
+                k1 + self._leverage_noise * np.eye(reference.n_points)
+            )
+            raw = self._raw_covariance(reference.phases, self._factor_cov)
+            raw /= self._leverage(reference.phases)[:, None, None]
+            target = reference.covariances
+            weight = 1.0 / np.einsum("nde,nde->n", target, target)
+            numerator = float(np.sum(weight * np.einsum("nde,nde->n", raw, target)))
+            denominator = float(np.sum(weight * np.einsum("nde,nde->n", raw, raw)))
+            self.covariance_scale = numerator / denominator
+        else:
+            self.covariance_scale = _positive(covariance_scale, "covariance_scale")
+            self._factor_leverage = None
+        # correction gain: alpha = correction_speed / max_s ||P(s, s)||_2
+        grid = np.linspace(0.0, 1.0, _NORMALISATION_GRID)
+        p_diag = self._raw_covariance(grid, self._factor_mean)
+        self.projector_norm_max = float(np.linalg.eigvalsh(p_diag)[:, -1].max())
+        self.correction_gain = self.correction_speed / self.projector_norm_max
+        self._corrections: list[_Correction] = []
+        self._active: int | None = None
+        self._effective_weights = self._weights.copy()
+        self._correction_phases = np.empty(0)
+        self._correction_amounts = np.empty((0, self.dim))
+
+    # --- construction helpers ------------------------------------------------------------------------------
+    @classmethod
+    def fit(
+        cls,
+        demos: DemonstrationSet,
+        *,
+        n_phases: int = 100,
+        n_components: int | None = None,
+        rng: np.random.Generator,
+        **kmp_kwargs: float | str,
+    ) -> KMP:
+        """Reference distribution by GMM/GMR on the demos (fit_reference_distribution), then a KMP on it."""
+        reference = fit_reference_distribution(demos, n_phases=n_phases, n_components=n_components, rng=rng)
+        return cls(reference, **kmp_kwargs)  # type: ignore[arg-type]
+
+    def kernel(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
+        """Kernel matrix (len(a), len(b)) with entries below 1e-16 set to zero."""
+        a = np.asarray(a, dtype=np.float64).reshape(-1)
+        b = np.asarray(b, dtype=np.float64).reshape(-1)
+        diff = a[:, None] - b[None, :]
+        out = np.exp(-self._inv_two_l2 * diff * diff)
+        out[out < KERNEL_THRESHOLD] = 0.0
+        return out
+
+    def _system_matrix(self, lam: float) -> np.ndarray:
+        """K + lam Sigma (ND, ND) for the current reference."""
+        n, d = self.reference.n_points, self.dim
+        k = self.kernel(self.reference.phases, self.reference.phases)
+        a = np.zeros((n, d, n, d))
+        for i in range(d):
+            a[:, i, :, i] = k
+        idx = np.arange(n)
+        a[idx, :, idx, :] += lam * self.reference.covariances
+        return a.reshape(n * d, n * d)
+
+    def _refactorise(self) -> None:
+        self._factor_mean = cholesky_lower(self._system_matrix(self.regularization))
+        if self.covariance_regularization == self.regularization:
+            self._factor_cov = self._factor_mean
+        else:
+            self._factor_cov = cholesky_lower(self._system_matrix(self.covariance_regularization))
+        self._update_weights()
+
+    def _update_weights(self) -> None:
+        mu = self.reference.means.reshape(-1)
+        self._weights = cho_solve_lower(self._factor_mean, mu).reshape(self.reference.n_points, self.dim)
+
+    def _kstar_transposed(self, kq: np.ndarray) -> np.ndarray:
+        """(ND, QD) matrix k*^T for all queries stacked: block (n, q) = k(s_q, s_n) I_D."""
+        q, n = kq.shape
+        d = self.dim
+        out = np.zeros((n, d, q, d))
+        kt = kq.T
+        for i in range(d):
+            out[:, i, :, i] = kt
+        return out.reshape(n * d, q * d)
+
+    def _raw_covariance(self, phases: np.ndarray, factor: np.ndarray) -> np.ndarray:
+        """k(s,s) I - k* (L L^T)^-1 k*^T for each phase, (Q, D, D); one triangular solve for all phases."""
+        kq = self.kernel(phases, self.reference.phases)
+        q = kq.shape[0]
+        d = self.dim
+        solved = scipy.linalg.solve_triangular(
+            factor, self._kstar_transposed(kq), lower=True, check_finite=False
+        )
+        v = solved.reshape(-1, q, d)  # (ND, Q, D)
+        gram = np.einsum("rqd,rqe->qde", v, v)  # (Q, D, D)
+        out = self._eye[None] - gram  # k(s, s) = 1
+        return 0.5 * (out + out.transpose(0, 2, 1))
+
+    def _leverage(self, phases: np.ndarray) -> np.ndarray:
+        """r0(s) (Q,) of the calibrated covariance (see the module docstring)."""
+        assert self._factor_leverage is not None
+        kq = self.kernel(phases, self.reference.phases)
+        v = scipy.linalg.solve_triangular(self._factor_leverage, kq.T, lower=True, check_finite=False)
+        return 1.0 - np.einsum("nq,nq->q", v, v)
+
+    # --- prediction ----------------------------------------------------------------------------------------
+    @property
+    def n_points(self) -> int:
+        return self.reference.n_points
+
+    def predict_mean(self, phases: ArrayLike) -> np.ndarray:
+        """Mean (Q, D) at phases (Q,) (a scalar gives Q = 1), including every correction."""
+        s = _finite_phases(phases)
+        out = self.kernel(s, self.reference.phases) @ self._effective_weights
+        if self._corrections:
+            out += self.kernel(s, self._correction_phases) @ self._correction_amounts
+        return out
+
+    def predict_mean_without_corrections(self, phases: ArrayLike) -> np.ndarray:
+        """Mean (Q, D) of eq. (1) alone, ignoring corrections."""
+        s = _finite_phases(phases)
+        return self.kernel(s, self.reference.phases) @ self._weights
+
+    def predict_mean_derivative(self, phases: ArrayLike) -> np.ndarray:
+        """d mean / d s (Q, D) at phases (Q,), analytic, including corrections (m per unit phase)."""
+        s = _finite_phases(phases)
+        ref = self.reference.phases
+        dk = self.kernel(s, ref) * ((ref[None, :] - s[:, None]) / self.length_scale**2)
+        out = dk @ self._effective_weights
+        if self._corrections:
+            cp = self._correction_phases
+            dkc = self.kernel(s, cp) * ((cp[None, :] - s[:, None]) / self.length_scale**2)
+            out += dkc @ self._correction_amounts
+        return out
+
+    def predict_covariance(self, phases: ArrayLike) -> np.ndarray:
+        """Covariance (Q, D, D) at phases (Q,), symmetric; unchanged by corrections."""
+        s = _finite_phases(phases)
+        raw = self._raw_covariance(s, self._factor_cov)
+        if self._factor_leverage is None:
+            return self.covariance_scale * raw
+        return raw * (self.covariance_scale / self._leverage(s))[:, None, None]
+
+    def predict(self, phases: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Mean (Q, D) and covariance (Q, D, D) at phases (Q,)."""
+        s = _finite_phases(phases)
+        return self.predict_mean(s), self.predict_covariance(s)
+
+    def covariance_reproduction_error(self) -> np.ndarray:
+        """(N,) relative Frobenius error ||C(s_n) - Sigma_n||_F / ||Sigma_n||_F at the reference phases."""
+        target = self.reference.covariances
+        diff = self.predict_covariance(self.reference.phases) - target
+        return np.linalg.norm(diff, axis=(1, 2)) / np.linalg.norm(target, axis=(1, 2))
+
+    # --- via-points ----------------------------------------------------------------------------------------
+    def default_via_point_tolerance(self) -> float:
+        """Half the smallest spacing between reference phases (0 for a single point)."""
+        s = np.unique(self.reference.phases)
+        return 0.5 * float(np.diff(s).min()) if s.size > 1 else 0.0
+
+    def add_via_point(
+        self,
+        phase: float,
+        mean: ArrayLike,
+        covariance: ArrayLike,
+        *,
+        method: Literal["incremental", "full"] = "incremental",
+        tolerance: float | None = None,
+    ) -> int:
+        """Add {phase, mean (D,), covariance (D, D)} to the reference; returns the index of the point.
+
+        The reference point nearest to ``phase`` is replaced when it lies within ``tolerance`` (default: half
+        the smallest reference spacing); it keeps its own phase s_n, so K does not change. Otherwise the point
+        is appended. ``method="full"`` refactorises K + lambda Sigma (O((ND)^3)); ``"incremental"`` updates
+        the cached factor in O((ND)^2): replacing changes one D x D block of lambda Sigma, a symmetric update
+        of rank <= D done as rank-1 updates/downdates; appending borders the factor with D columns.
+        Corrections keep their accumulated commands and are re-projected on the new factor; the covariance
+        scale and the correction gain keep their values from construction.
+        """
+        if method not in ("incremental", "full"):
+            raise InvalidParameterError(f"method must be 'incremental' or 'full', got {method!r}")
+        s_bar = float(phase)
+        if not math.isfinite(s_bar):
+            raise InvalidParameterError(f"via-point phase must be finite, got {phase!r}")
+        d = self.dim
+        mu_bar = np.asarray(mean, dtype=np.float64)
+        if mu_bar.shape != (d,) or not np.all(np.isfinite(mu_bar)):
+            raise InvalidParameterError(
+                f"via-point mean must be a finite vector of shape ({d},), got {mu_bar.shape}"
+            )
+        cov_bar = np.asarray(covariance, dtype=np.float64)
+        if cov_bar.shape != (d, d):
+            raise InvalidParameterError(
+                f"via-point covariance must have shape ({d}, {d}), got {cov_bar.shape}"
+            )
+        tol = self.default_via_point_tolerance() if tolerance is None else float(tolerance)
+        if not math.isfinite(tol) or tol < 0.0:
+            raise InvalidParameterError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
+        old = self.reference
+        distance = np.abs(old.phases - s_bar)
+        nearest = int(np.argmin(distance))
+        replace = bool(distance[nearest] <= tol)
+        if replace:
+            means = old.means.copy()
+            covs = old.covariances.copy()
+            means[nearest] = mu_bar
+            covs[nearest] = cov_bar
+            new_ref = ReferenceDistribution(old.phases, means, covs)  # validates SPD
+            index = nearest
+        else:
+            new_ref = ReferenceDistribution(
+                np.append(old.phases, s_bar),
+                np.concatenate([old.means, mu_bar[None]], axis=0),
+                np.concatenate([old.covariances, cov_bar[None]], axis=0),
+            )
+            index = old.n_points
+        if method == "full":
+            self.reference = new_ref
+            self._refactorise()
+            if self._factor_leverage is not None:
+                k1 = self.kernel(new_ref.phases, new_ref.phases)
+                self._factor_leverage = cholesky_lower(k1 + self._leverage_noise * np.eye(new_ref.n_points))
+        else:
+            factors = {}
+            for lam in {self.regularization, self.covariance_regularization}:
+                factor = self._factor_mean if lam == self.regularization else self._factor_cov
+                if replace:
+                    change = lam * (new_ref.covariances[nearest] - old.covariances[nearest])
+                    eigval, eigvec = np.linalg.eigh(0.5 * (change + change.T))
+                    keep = np.abs(eigval) > 1e-15 * max(1.0, float(np.abs(eigval).max()))
+                    vectors = np.zeros((factor.shape[0], int(keep.sum())))
+                    vectors[nearest * d : (nearest + 1) * d] = eigvec[:, keep] * np.sqrt(np.abs(eigval[keep]))
+                    factors[lam] = modify_factor(factor, vectors, np.sign(eigval[keep]))
+                else:
+                    k_new = self.kernel(old.phases, [s_bar])[:, 0]
+                    border = self._kstar_transposed(k_new[None, :])  # (ND, D)
+                    corner = float(self.kernel([s_bar], [s_bar])[0, 0]) * self._eye + lam * cov_bar
+                    factors[lam] = border_factor(factor, border, corner)
+            if not replace and self._factor_leverage is not None:
+                k_new = self.kernel(old.phases, [s_bar])
+                self._factor_leverage = border_factor(
+                    self._factor_leverage, k_new, np.array([[1.0 + self._leverage_noise]])
+                )
+            self.reference = new_ref
+            self._factor_mean = factors[self.regularization]
+            self._factor_cov = factors[self.covariance_regularization]
+            self._update_weights()
+        for correction in self._corrections:
+            correction.solved = self._solve_correction(correction.phase)
+        self._rebuild_effective_weights()
+        return index
+
+    # --- null-space corrections ----------------------------------------------------------------------------
+    def correction_projector(self, phases: ArrayLike, s_hat: float) -> np.ndarray:
+        """P(s*, s_hat) (Q, D, D) for phases (Q,): k(s*, s_hat) I - k* (K + lambda Sigma)^-1 K_hat."""
+        s = _finite_phases(phases)
+        solved = self._solve_correction(float(s_hat))
+        kq = self.kernel(s, self.reference.phases)
+        n, d = self.reference.n_points, self.dim
+        projected = (kq @ solved.reshape(n, d * d)).reshape(-1, d, d)
+        return self.kernel(s, [s_hat])[:, 0, None, None] * self._eye[None] - projected
+
+    def _solve_correction(self, s_hat: float) -> np.ndarray:
+        """(K + lambda Sigma)^-1 K_hat as (N, D, D): one solve, D right-hand sides, on the cached factor."""
+        k_hat = self.kernel(self.reference.phases, [s_hat])[:, 0]
+        rhs = self._kstar_transposed(k_hat[None, :])  # (ND, D)
+        return cho_solve_lower(self._factor_mean, rhs).reshape(self.reference.n_points, self.dim, self.dim)
+
+    @property
+    def corrections(self) -> list[tuple[float, np.ndarray]]:
+        """(phase s_hat, accumulated w_c (D,) in m) for every correction, in the order they were started."""
+        return [(c.phase, c.amount.copy()) for c in self._corrections]
+
+    @property
+    def active_correction(self) -> int | None:
+        return self._active
+
+    def start_correction(self, phase: float) -> int:
+        """Start a correction at s_hat = ``phase``; later commands accumulate into it. Returns its index."""
+        s_hat = float(phase)
+        if not math.isfinite(s_hat):
+            raise InvalidParameterError(f"correction phase must be finite, got {phase!r}")
+        self._corrections.append(_Correction(s_hat, self._solve_correction(s_hat), np.zeros(self.dim)))
+        self._correction_phases = np.append(self._correction_phases, s_hat)
+        self._correction_amounts = np.concatenate([self._correction_amounts, np.zeros((1, self.dim))], axis=0)
+        self._active = len(self._corrections) - 1
+        return self._active
+
+    def end_correction(self) -> None:
+        """Stop accumulating into the active correction (it stays applied)."""
+        self._active = None
+
+    def apply_correction_command(self, command: ArrayLike, dt: float) -> None:
+        """Accumulate alpha * command * dt into the active correction; command (D,) in [-1, 1], dt (s)."""
+        if self._active is None:
+            raise CorrectionStateError(
+                "no active correction: call start_correction(phase) before sending commands"
+            )
+        u = np.asarray(command, dtype=np.float64)
+        if u.shape != (self.dim,):
+            raise InvalidParameterError(f"correction command must have shape ({self.dim},), got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise InvalidParameterError(f"correction command must be finite, got {u}")
+        step = float(dt)
+        if not math.isfinite(step) or step < 0.0:
+            raise InvalidParameterError(f"dt must be a finite number >= 0 (s), got {dt!r}")
+        delta = (self.correction_gain * step) * u
+        correction = self._corrections[self._active]
+        correction.amount += delta
+        self._correction_amounts[self._active] += delta
+        self._effective_weights -= correction.solved @ delta
+
+    def clear_corrections(self) -> None:
+        """Remove every correction: the mean is eq. (1) again."""
+        self._corrections = []
+        self._active = None
+        self._correction_phases = np.empty(0)
+        self._correction_amounts = np.empty((0, self.dim))
+        self._effective_weights = self._weights.copy()
+
+    def _rebuild_effective_weights(self) -> None:
+        eff = self._weights.copy()
+        for c in self._corrections:
+            eff -= c.solved @ c.amount
+        self._effective_weights = eff
+        self._correction_phases = np.array([c.phase for c in self._corrections], dtype=np.float64)
+        self._correction_amounts = np.array([c.amount for c in self._corrections], dtype=np.float64).reshape(
+            -1, self.dim
+        )
+
+    # --- copies --------------------------------------------------------------------------------------------
+    def copy(self) -> KMP:
+        """An independent KMP sharing the factors (never modified in place); its corrections are copied."""
+        other = _copy.copy(self)
+        other._corrections = [_Correction(c.phase, c.solved, c.amount.copy()) for c in self._corrections]
+        other._effective_weights = self._effective_weights.copy()
+        other._correction_phases = self._correction_phases.copy()
+        other._correction_amounts = self._correction_amounts.copy()
+        return other
+
+    @property
+    def factor(self) -> np.ndarray:
+        """The cached lower Cholesky factor of K + lambda Sigma (ND, ND); read-only by convention."""
+        return self._factor_mean

@@ -1,0 +1,336 @@
+"""RobotModel: a pinocchio arm model reduced to its controlled joints, with fast end-effector kinematics."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from sctqp.errors import InvalidParameterError, ModelLoadError
+from sctqp.robot.resources import example_robot_data_share, example_robot_data_urdf, find_model_file
+
+PANDA_ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
+# MJCF has no velocity-limit attribute: stored as <custom><numeric name="velocity_limit/<joint>" .../>.
+VELOCITY_LIMIT_PREFIX = "velocity_limit/"
+HOME_KEY = "home"
+
+
+def _mjcf_velocity_limits(path: Path) -> dict[str, float]:
+    """Joint velocity limits (rad/s or m/s) stored as MJCF custom numerics ``velocity_limit/<joint>``."""
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as error:
+        raise ModelLoadError(f"cannot parse MJCF {path}: {error}") from error
+    limits = {}
+    for numeric in root.iterfind("custom/numeric"):
+        name = numeric.get("name", "")
+        if name.startswith(VELOCITY_LIMIT_PREFIX):
+            limits[name[len(VELOCITY_LIMIT_PREFIX) :]] = float(numeric.get("data", "nan").split()[0])
+    return limits
+
+
+class RobotModel:
+    """An arm's kinematics (pinocchio), reduced to the controlled joints; the other joints are locked.
+
+    Attributes:
+        model, data: the reduced pinocchio model and its data.
+        end_effector: name of the end-effector frame; frame_id its pinocchio index.
+        nq, nv: configuration and velocity sizes (equal: only 1-DoF revolute or prismatic joints).
+        joint_names: controlled joints, in the order of q.
+        q_min, q_max: (nv,) position limits (rad or m); v_max: (nv,) velocity limits (rad/s or m/s).
+        effort_max: (nv,) joint torque/force limits (N m or N), inf where the model gives none.
+        q_home: (nq,) a home configuration (the model's ``home`` keyframe when there is one).
+        locked_positions: positions at which the other joints are locked.
+        source: the file the model was loaded from; package_dirs: mesh search folders (URDF only).
+    """
+
+    def __init__(
+        self,
+        full_model: pin.Model,
+        end_effector: str,
+        *,
+        joints: Sequence[str] | None = None,
+        locked_positions: Mapping[str, float] | None = None,
+        velocity_limits: Mapping[str, float] | None = None,
+        source: Path | None = None,
+        package_dirs: Sequence[str] | None = None,
+    ):
+        """Reduce ``full_model`` to ``joints`` (default: the joints that move ``end_effector``).
+
+        Args:
+            full_model: the pinocchio model as loaded.
+            end_effector: frame name (an MJCF site, a URDF link, ...).
+            joints: controlled joints, in kinematic-tree order (the order of q); the others are locked.
+            locked_positions: position of each locked joint; default the model's ``home`` reference
+                configuration if it has one, else its neutral configuration clipped to the limits.
+            velocity_limits: per-joint velocity limits overriding the model's (needed for MJCF).
+            source, package_dirs: kept for reference (e.g. to build a geometry model for display).
+
+        Raises:
+            ModelLoadError: unknown frame or joint names (the message lists the valid ones), a controlled
+                joint that is not 1-DoF, or missing/invalid limits.
+        """
+        self.source = source
+        self.package_dirs = list(package_dirs) if package_dirs is not None else None
+        frame_names = [frame.name for frame in full_model.frames]
+        if not full_model.existFrame(end_effector):
+            raise ModelLoadError(
+                f"unknown end-effector frame {end_effector!r}; valid frame names: {frame_names}"
+            )
+        all_joints = [full_model.names[i] for i in range(1, full_model.njoints)]
+        if joints is None:
+            parent = full_model.frames[full_model.getFrameId(end_effector)].parentJoint
+            support = set(full_model.supports[parent])
+            joints = [full_model.names[i] for i in range(1, full_model.njoints) if i in support]
+        joints = list(joints)
+        unknown = [name for name in joints if name not in all_joints]
+        if unknown:
+            raise ModelLoadError(f"unknown joint names {unknown}; valid joint names: {all_joints}")
+        if len(set(joints)) != len(joints) or not joints:
+            raise ModelLoadError(f"joints must be a non-empty list of distinct names, got {joints}")
+
+        reference = self._reference_configuration(full_model)
+        if locked_positions:
+            for name, value in locked_positions.items():
+                if name not in all_joints:
+                    raise ModelLoadError(f"unknown locked joint {name!r}; valid joint names: {all_joints}")
+                joint = full_model.joints[full_model.getJointId(name)]
+                if joint.nq != 1:
+                    raise ModelLoadError(
+                        f"locked joint {name!r} has nq={joint.nq}; only 1-DoF joints allowed"
+                    )
+                reference[joint.idx_q] = float(value)
+        lock_ids = [full_model.getJointId(name) for name in all_joints if name not in joints]
+        reduced = (
+            pin.buildReducedModel(full_model, lock_ids, reference) if lock_ids else pin.Model(full_model)
+        )
+        self.locked_positions = {
+            full_model.names[i]: float(reference[full_model.joints[i].idx_q])
+            for i in lock_ids
+            if full_model.joints[i].nq
+        }
+
+        for name in joints:
+            joint = reduced.joints[reduced.getJointId(name)]
+            if joint.nq != 1 or joint.nv != 1:
+                raise ModelLoadError(
+                    f"controlled joint {name!r} has nq={joint.nq}, nv={joint.nv}; only 1-DoF revolute or "
+                    "prismatic joints can be controlled"
+                )
+        # Column order of pinocchio is the tree order; q follows that order, so keep it and report it.
+        order = [reduced.names[i] for i in range(1, reduced.njoints)]
+        if order != joints:
+            raise ModelLoadError(f"joints must be listed in kinematic-tree order {order}, got {joints}")
+
+        self.model = reduced
+        self.data = reduced.createData()
+        self.end_effector = end_effector
+        self.frame_id = reduced.getFrameId(end_effector)
+        self.nq = int(reduced.nq)
+        self.nv = int(reduced.nv)
+        self.joint_names = order
+        self.q_min = np.array(reduced.lowerPositionLimit, dtype=np.float64)
+        self.q_max = np.array(reduced.upperPositionLimit, dtype=np.float64)
+        v_max = np.array(reduced.velocityLimit, dtype=np.float64)
+        if velocity_limits:
+            for name, value in velocity_limits.items():
+                if name in self.joint_names:
+                    v_max[self.joint_names.index(name)] = float(value)
+        self.v_max = v_max
+        self.effort_max = np.array(reduced.effortLimit, dtype=np.float64)
+        bad = [
+            name
+            for name, lo, hi, v in zip(self.joint_names, self.q_min, self.q_max, self.v_max, strict=True)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi and math.isfinite(v) and v > 0)
+        ]
+        if bad:
+            raise ModelLoadError(
+                f"joints {bad} lack finite position limits (q_min < q_max) or a positive finite velocity "
+                "limit; give them in the model (MJCF: range and <numeric name='velocity_limit/<joint>'>) or "
+                "via velocity_limits"
+            )
+        home = reduced.referenceConfigurations[HOME_KEY] if HOME_KEY in _keys(reduced) else None
+        if home is None:
+            home = np.clip(pin.neutral(reduced), self.q_min, self.q_max)
+        self.q_home = np.array(home, dtype=np.float64)
+        self._reference_frame = pin.LOCAL_WORLD_ALIGNED
+
+    @staticmethod
+    def _reference_configuration(model: pin.Model) -> np.ndarray:
+        if HOME_KEY in _keys(model):
+            return np.array(model.referenceConfigurations[HOME_KEY], dtype=np.float64)
+        q = pin.neutral(model)
+        return np.clip(q, model.lowerPositionLimit, model.upperPositionLimit)
+
+    # ---------------------------------------------------------------- loaders
+
+    @classmethod
+    def from_mjcf(
+        cls,
+        path: str | Path,
+        end_effector: str,
+        *,
+        joints: Sequence[str] | None = None,
+        locked_positions: Mapping[str, float] | None = None,
+    ) -> RobotModel:
+        """Load an MJCF robot (pinocchio's MJCF parser); ``end_effector`` is a site, body or joint frame name.
+
+        Velocity limits come from ``<custom><numeric name="velocity_limit/<joint>" data="..."/>``.
+
+        Raises:
+            ModelLoadError: the file is missing or unreadable, or names/limits are invalid.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ModelLoadError(f"MJCF file not found: {path}")
+        try:
+            full = pin.buildModelFromMJCF(str(path))
+        except (RuntimeError, ValueError) as error:
+            raise ModelLoadError(f"pinocchio could not load MJCF {path}: {error}") from error
+        return cls(
+            full,
+            end_effector,
+            joints=joints,
+            locked_positions=locked_positions,
+            velocity_limits=_mjcf_velocity_limits(path),
+            source=path,
+        )
+
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | Path,
+        end_effector: str,
+        *,
+        package_dirs: Sequence[str | Path] | None = None,
+        joints: Sequence[str] | None = None,
+        locked_positions: Mapping[str, float] | None = None,
+    ) -> RobotModel:
+        """Load a URDF robot (kinematics only; ``package_dirs`` is kept for building geometry later).
+
+        Raises:
+            ModelLoadError: the file is missing or unreadable, or names/limits are invalid.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ModelLoadError(f"URDF file not found: {path}")
+        try:
+            full = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError) as error:
+            raise ModelLoadError(f"pinocchio could not load URDF {path}: {error}") from error
+        dirs = [str(d) for d in package_dirs] if package_dirs is not None else None
+        return cls(
+            full,
+            end_effector,
+            joints=joints,
+            locked_positions=locked_positions,
+            source=path,
+            package_dirs=dirs,
+        )
+
+    @classmethod
+    def from_example_robot_data(
+        cls, name: str, end_effector: str, *, joints: Sequence[str] | None = None
+    ) -> RobotModel:
+        """Load an arm's URDF from the installed example-robot-data wheel (no network).
+
+        Args:
+            name: a short name ("ur5", "ur3", "ur10", "panda", "xarm7", "z1") or a URDF path below
+                the wheel's robots/ folder.
+            end_effector: the tool frame, e.g. "tool0" (UR), "panda_hand_tcp" (Panda).
+
+        Raises:
+            ModelLoadError: example-robot-data is absent, or the name or frame is unknown.
+        """
+        urdf = example_robot_data_urdf(name)
+        return cls.from_urdf(urdf, end_effector, package_dirs=[example_robot_data_share()], joints=joints)
+
+    @classmethod
+    def panda(cls, end_effector: str = "ee_site") -> RobotModel:
+        """The bundled Franka Panda (models/panda/panda.xml): 7 arm joints, fingers locked open at 0.04 m."""
+        return cls.from_mjcf(find_model_file("panda/panda.xml"), end_effector, joints=PANDA_ARM_JOINTS)
+
+    # ---------------------------------------------------------------- kinematics (hot path)
+
+    def kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """End-effector position, orientation and Jacobian at q; the control tick's call, so q is not checked.
+
+        Args:
+            q: (nq,) float64 configuration.
+
+        Returns:
+            p: (3,) position (m) in the world; R: (3, 3) rotation, end-effector axes in world coordinates;
+            J: (6, nv) Jacobian in the world-aligned frame at the end effector, rows [linear (m/s); angular
+            (rad/s)] per unit joint velocity. Fresh arrays (pinocchio's binding returns new ones; copying them
+            into our own buffers measured slower), safe to keep.
+        """
+        jacobian = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, self._reference_frame)
+        placement = pin.updateFramePlacement(self.model, self.data, self.frame_id)
+        return placement.translation, placement.rotation, jacobian
+
+    # ---------------------------------------------------------------- checked helpers
+
+    def check_configuration(self, q: np.ndarray | Sequence[float], name: str = "q") -> np.ndarray:
+        """q as a float64 (nq,) array; raises InvalidParameterError on a wrong shape or a non-finite entry."""
+        array = np.asarray(q, dtype=np.float64)
+        if array.shape != (self.nq,):
+            raise InvalidParameterError(
+                f"{name} must have shape ({self.nq},) for joints {self.joint_names}, got shape {array.shape}"
+            )
+        if not np.all(np.isfinite(array)):
+            raise InvalidParameterError(f"{name} must be finite, got {array}")
+        return array
+
+    def frame_placement(
+        self, q: np.ndarray | Sequence[float], frame: str | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Position (3,) m and rotation (3, 3) of ``frame`` (default the end effector) in the world at q.
+
+        Raises:
+            InvalidParameterError: wrong q shape. ModelLoadError: unknown frame (lists the valid names).
+        """
+        q = self.check_configuration(q)
+        frame_id = self.frame_id if frame is None else self.frame_index(frame)
+        pin.forwardKinematics(self.model, self.data, q)
+        placement = pin.updateFramePlacement(self.model, self.data, frame_id)
+        return placement.translation.copy(), placement.rotation.copy()
+
+    def frame_index(self, frame: str) -> int:
+        """pinocchio index of a frame; raises ModelLoadError listing the valid names if it is unknown."""
+        if not self.model.existFrame(frame):
+            raise ModelLoadError(f"unknown frame {frame!r}; valid frame names: {self.frame_names}")
+        return int(self.model.getFrameId(frame))
+
+    @property
+    def frame_names(self) -> list[str]:
+        return [frame.name for frame in self.model.frames]
+
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
+        """A configuration drawn uniformly within [q_min + margin, q_max - margin], (nq,)."""
+        span = self.q_max - self.q_min
+        if not 0.0 <= margin < 0.5 * float(span.min()):
+            raise InvalidParameterError(f"margin must be in [0, {0.5 * float(span.min())}), got {margin}")
+        return rng.uniform(self.q_min + margin, self.q_max - margin)
+
+    def clip_to_limits(self, q: np.ndarray | Sequence[float]) -> np.ndarray:
+        """q clipped into [q_min, q_max], a new (nq,) array."""
+        return np.clip(self.check_configuration(q), self.q_min, self.q_max)
+
+    def within_limits(self, q: np.ndarray | Sequence[float], tolerance: float = 0.0) -> bool:
+        """Whether q_min - tolerance <= q <= q_max + tolerance holds for every joint."""
+        q = self.check_configuration(q)
+        return bool(np.all(q >= self.q_min - tolerance) and np.all(q <= self.q_max + tolerance))
+
+    def __repr__(self) -> str:
+        return (
+            f"RobotModel(source={self.source}, end_effector={self.end_effector!r}, nq={self.nq}, "
+            f"joints={self.joint_names})"
+        )
+
+
+def _keys(model: pin.Model) -> list[str]:
+    return [entry.key() if callable(entry.key) else entry.key for entry in model.referenceConfigurations]

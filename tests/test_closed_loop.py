@@ -1,0 +1,157 @@
+"""Closed loop in MuJoCo: adversarial scripted users, recovery, bad inputs, no simulator warnings.
+
+Stated tolerance: the MuJoCo end-effector site stays inside the cylinder span and at level <= 1.01 (1 % of
+the local section radius: at most 1.4 mm at the widest sections here, 0.15 mm at the goal). The excess over 1
+comes from the section changing along the tangent within a tick (rows use the current section) and from the
+velocity servo's tracking error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sctqp.control import ControllerConfig, ControlStatus, LinearVelocityMapping, SharedController
+from sctqp.control.examples import analytic_approach_cylinder, solve_position_ik
+from sctqp.cylinder import GeneralizedCylinder
+from sctqp.demos import load_example_demonstrations
+from sctqp.learning import KMP
+from sctqp.robot import RobotModel
+from sctqp.sim import MujocoArm
+from sctqp.sim import users as scripted
+from sctqp.sim.loop import ClosedLoop
+
+LEVEL_TOLERANCE = 1.01
+
+
+@pytest.fixture(scope="module")
+def panda() -> RobotModel:
+    return RobotModel.panda()
+
+
+@pytest.fixture(scope="module")
+def arm(panda) -> MujocoArm:
+    return MujocoArm.panda(panda)
+
+
+@pytest.fixture(scope="module")
+def learned_cylinder() -> GeneralizedCylinder:
+    kmp = KMP.fit(load_example_demonstrations(), rng=np.random.default_rng(0))
+    return GeneralizedCylinder.from_kmp(kmp)
+
+
+@pytest.fixture(scope="module")
+def analytic_cylinder() -> GeneralizedCylinder:
+    return analytic_approach_cylinder()
+
+
+def _loop(arm, panda, cylinder, mode="polytope", frame="world") -> ClosedLoop:
+    controller = SharedController(
+        panda, cylinder, LinearVelocityMapping(frame), ControllerConfig(row_mode=mode)
+    )
+    return ClosedLoop(arm, controller, control_rate=1000.0)
+
+
+def _start(panda, cylinder, index: int = 10) -> np.ndarray:
+    return solve_position_ik(panda, cylinder.centers[index], panda.q_home)
+
+
+def _assert_safe(rollout, arm, cylinder, controller) -> None:
+    levels = cylinder.levels(rollout.ee_position)  # MuJoCo's site, measured independently of the controller
+    assert np.all(np.isfinite(levels)), "left the cylinder span"
+    assert levels.max() <= LEVEL_TOLERANCE
+    assert rollout.joint_limit_violation() == 0.0
+    margin = controller.joint_box.margin
+    assert np.all(rollout.q <= rollout.q_max - margin + 1e-3)
+    assert np.all(rollout.q >= rollout.q_min + margin - 1e-3)
+    assert arm.warnings() == {}
+    counts = rollout.summary()["status_counts"]
+    assert "QP_FAILED" not in counts and "INVALID_STATE" not in counts
+
+
+ADVERSARIAL = {
+    "random": lambda: scripted.RandomUser(np.random.default_rng(1), hold_time=0.25),
+    "outward_push": lambda: scripted.OutwardPushUser(forward=0.3),
+    "oscillating": lambda: scripted.OscillatingUser(
+        axis=(0.0, 1.0, 1.0), frequency=3.0, offset=(0.3, 0.0, 0.0)
+    ),
+    "stuck": lambda: scripted.StuckUser((1.0, -1.0, 1.0)),
+}
+
+
+@pytest.mark.parametrize("mode", ["polytope", "barrier"])
+def test_adversarial_users_stay_inside_learned_cylinder(arm, panda, learned_cylinder, mode) -> None:
+    """4 users x 5 s = 20 s of simulated time per row mode."""
+    loop = _loop(arm, panda, learned_cylinder, mode)
+    q0 = _start(panda, learned_cylinder)
+    for make_user in ADVERSARIAL.values():
+        rollout = loop.run(make_user(), 5.0, q0=q0)
+        _assert_safe(rollout, arm, learned_cylinder, loop.controller)
+        assert rollout.summary()["max_ee_speed"] <= 0.25  # ISO 10218 reduced speed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(ADVERSARIAL))
+@pytest.mark.parametrize("mode", ["polytope", "barrier"])
+def test_long_adversarial_runs(arm, panda, learned_cylinder, analytic_cylinder, name, mode) -> None:
+    for cylinder in (learned_cylinder, analytic_cylinder):
+        loop = _loop(arm, panda, cylinder, mode)
+        rollout = loop.run(ADVERSARIAL[name](), 20.0, q0=_start(panda, cylinder))
+        _assert_safe(rollout, arm, cylinder, loop.controller)
+
+
+def test_along_directrix_reaches_the_goal(arm, panda, learned_cylinder) -> None:
+    loop = _loop(arm, panda, learned_cylinder, frame="cylinder")
+    rollout = loop.run(
+        scripted.AlongDirectrixUser(frame="cylinder"), 5.0, q0=_start(panda, learned_cylinder, 3)
+    )
+    _assert_safe(rollout, arm, learned_cylinder, loop.controller)
+    assert rollout.phase[-1] > 0.97  # close to the end cap
+    final = rollout.ee_position[-1]
+    assert np.linalg.norm(final - learned_cylinder.centers[-1]) < 0.02
+    speeds = rollout.ee_speed()
+    assert np.median(speeds[100:1000]) == pytest.approx(0.15, rel=0.05)  # unconstrained: full commanded speed
+
+
+def test_start_outside_recovers(arm, panda, analytic_cylinder) -> None:
+    query = analytic_cylinder.locate(analytic_cylinder.centers[60])
+    outside = analytic_cylinder.centers[60] + query.basis @ np.linalg.solve(
+        query.whitening, np.array([1.4 * analytic_cylinder.chi, 0.0])
+    )
+    q0 = solve_position_ik(panda, outside, panda.q_home)
+    loop = _loop(arm, panda, analytic_cylinder)
+    rollout = loop.run(scripted.ConstantUser(np.zeros(3)), 3.0, q0=q0)
+    levels = analytic_cylinder.levels(rollout.ee_position)
+    assert levels[0] > 1.3
+    inside = np.flatnonzero(levels <= 1.0)
+    assert inside.size and np.all(levels[inside[0] :] <= 1.0 + 1e-3)  # came back and stayed
+    assert rollout.summary()["max_ee_speed"] <= 0.05 * np.sqrt(2.0) + 0.01  # bounded recovery speed
+    assert rollout.joint_limit_violation() == 0.0 and arm.warnings() == {}
+
+
+def test_nan_injection_and_stale_user(arm, panda, analytic_cylinder) -> None:
+    loop = _loop(arm, panda, analytic_cylinder)
+    q0 = _start(panda, analytic_cylinder, 40)
+    nan_user = scripted.NaNInjectorUser(scripted.OutwardPushUser(forward=0.2), period=0.25, burst=0.05)
+    rollout = loop.run(nan_user, 2.0, q0=q0)
+    _assert_safe(rollout, arm, analytic_cylinder, loop.controller)
+    invalid = np.array([s is ControlStatus.INVALID_INPUT for s in rollout.statuses()])
+    assert 0.15 < invalid.mean() < 0.25
+    assert np.all(np.isnan(rollout.command[invalid]).any(axis=1))
+
+    stale_user = scripted.StaleUser(scripted.ConstantUser((0.0, 1.0, 0.5)), stop_after=0.5)
+    rollout = loop.run(stale_user, 1.5, q0=q0)
+    _assert_safe(rollout, arm, analytic_cylinder, loop.controller)
+    statuses = rollout.statuses()
+    assert statuses[300] is ControlStatus.OK and statuses[700] is ControlStatus.STALE_INPUT
+    speeds = rollout.ee_speed()
+    assert speeds[-100:].max() < 0.005  # came to rest
+
+
+def test_real_time_factor(arm, panda, analytic_cylinder) -> None:
+    """Loose guard on a shared machine (the report states the measured factor)."""
+    loop = _loop(arm, panda, analytic_cylinder)
+    rollout = loop.run(
+        scripted.RandomUser(np.random.default_rng(0)), 2.0, q0=_start(panda, analytic_cylinder)
+    )
+    assert rollout.summary()["real_time_factor"] > 2.0

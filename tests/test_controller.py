@@ -1,0 +1,327 @@
+"""SharedController: tracking, walls, recovery, bad inputs, singularities, a second arm, reference solvers."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from sctqp.control import ControllerConfig, ControlStatus, LinearVelocityMapping, SharedController
+from sctqp.control.examples import analytic_approach_cylinder, solve_position_ik
+from sctqp.control.reference import solve_exact_conic, solve_with_qpsolvers
+from sctqp.cylinder import GeneralizedCylinder
+from sctqp.errors import InvalidParameterError
+from sctqp.robot import RobotModel
+
+DT = 0.001
+MODES = ("polytope", "barrier")
+
+
+@pytest.fixture(scope="module")
+def panda() -> RobotModel:
+    return RobotModel.panda()
+
+
+@pytest.fixture(scope="module")
+def cylinder() -> GeneralizedCylinder:
+    return analytic_approach_cylinder()
+
+
+def _offset_point(cylinder: GeneralizedCylinder, index: int, level: float, angle: float = 0.0) -> np.ndarray:
+    """A point in section ``index``'s plane at the given level, direction ``angle`` (whitened coordinates)."""
+    query = cylinder.locate(cylinder.centers[index])
+    whitened = level * cylinder.chi * np.array([math.cos(angle), math.sin(angle)])
+    return cylinder.centers[index] + query.basis @ np.linalg.solve(query.whitening, whitened)
+
+
+def _start(
+    panda: RobotModel, cylinder: GeneralizedCylinder, index: int, level: float = 0.0, angle: float = 0.0
+):
+    return solve_position_ik(panda, _offset_point(cylinder, index, level, angle), panda.q_home)
+
+
+def _controller(panda, cylinder, mode="polytope", frame="world", **config) -> SharedController:
+    mapping = LinearVelocityMapping(frame, max_speed=0.15, deadzone=0.0)
+    return SharedController(panda, cylinder, mapping, ControllerConfig(row_mode=mode, **config))
+
+
+def _integrate(controller, robot, q, user, duration, t0=0.0):
+    """Kinematic integration q += v dt with pinocchio; user(t, q) -> command. Returns q, results."""
+    results = []
+    for k in range(round(duration / DT)):
+        t = t0 + k * DT
+        result = controller.step(q, user(t, q), t, t)
+        results.append(result)
+        q = pin.integrate(robot.model, q, result.velocity * DT)
+    return q, results
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_command_along_the_directrix_passes_unchanged(panda, cylinder, mode) -> None:
+    controller = _controller(panda, cylinder, mode, frame="cylinder")
+    q = _start(panda, cylinder, 20)
+    q, results = _integrate(controller, panda, q, lambda t, q: np.array([1.0, 0.0, 0.0]), 0.5)
+    for result in results[5:]:
+        assert result.status is ControlStatus.OK
+        desired = result.diagnostics.desired_linear_velocity
+        assert np.linalg.norm(desired) == pytest.approx(0.15)
+        np.testing.assert_allclose(result.diagnostics.predicted_linear_velocity, desired, atol=2e-3)
+    phases = [r.diagnostics.phase for r in results]
+    assert phases[-1] > phases[0] + 0.1  # it did travel along the directrix
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("angle", [0.0, 1.0, 2.5, 4.0])
+def test_outward_command_stops_at_the_wall(panda, cylinder, mode, angle) -> None:
+    controller = _controller(panda, cylinder, mode, frame="cylinder")
+    index = 60
+    q = _start(panda, cylinder, index)
+    command = np.array([0.0, math.cos(angle), math.sin(angle)])
+    q, results = _integrate(controller, panda, q, lambda t, q: command, 3.0)
+    levels = np.array([r.diagnostics.level for r in results])
+    assert levels.max() <= 1.0 + 1e-3
+    assert levels[-1] > (0.9 if mode == "polytope" else 0.98)  # it reached the wall
+    # and stopped there (the polytope first slides along a face to the vertex the command points to)
+    final = results[-1].diagnostics
+    assert np.linalg.norm(final.predicted_linear_velocity) < 0.01
+    assert all(r.status is ControlStatus.OK for r in results)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_direction_of_motion_matches_the_command(panda, cylinder, mode) -> None:
+    controller = _controller(panda, cylinder, mode)
+    q = _start(panda, cylinder, 40)
+    rng = np.random.default_rng(4)
+    for u in rng.normal(size=(20, 3)):
+        u = 0.3 * u / np.linalg.norm(u)  # 0.045 m/s: one tick cannot reach the wall
+        controller.reset()
+        result = controller.step(q, u, 0.0, 0.0)
+        predicted = result.diagnostics.predicted_linear_velocity
+        assert result.status is ControlStatus.OK
+        cosine = predicted @ u / (np.linalg.norm(predicted) * np.linalg.norm(u))
+        assert cosine > 0.999
+        assert np.linalg.norm(predicted) == pytest.approx(0.045, rel=0.02)
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("level", [0.3, 0.85, 0.97])
+def test_tick_answers_agree_with_daqp_and_clarabel(panda, cylinder, mode, level) -> None:
+    controller = _controller(panda, cylinder, mode)
+    q = _start(panda, cylinder, 100, level, angle=0.7)
+    for u in (np.array([0.2, 1.0, -0.3]), np.array([-1.0, 0.0, 0.5])):
+        controller.reset()
+        result = controller.step(q, u, 0.0, 0.0)
+        assert result.status in (ControlStatus.OK, ControlStatus.SLACK_ACTIVE)
+        problem = controller.tick_problem()
+        x = np.concatenate([result.velocity, [result.diagnostics.slack]])
+        for solver in ("daqp", "clarabel"):
+            reference = solve_with_qpsolvers(problem, solver)
+            np.testing.assert_allclose(x, reference.x, atol=1e-5)
+        # KKT residual of proxsuite's own answer
+        qp = controller.qp
+        stationarity = qp.H @ qp.raw_solution + qp.g + qp.C.T @ qp.dual_inequality + qp.dual_box
+        assert np.abs(stationarity).max() < 1e-6
+
+
+@pytest.mark.parametrize("level", [0.0, 0.5, 0.8, 0.9])
+def test_linearisations_against_the_exact_conic_reference(panda, cylinder, level) -> None:
+    """Polytope: feasible for the exact cone and never better than it; barrier: close to it."""
+    rng = np.random.default_rng(11)
+    gaps = {}
+    for mode in MODES:
+        controller = _controller(panda, cylinder, mode)
+        q = _start(panda, cylinder, 90, level, angle=0.3)
+        rows = []
+        for u in rng.normal(size=(6, 3)):
+            controller.reset()
+            result = controller.step(q, u / np.linalg.norm(u), 0.0, 0.0)
+            problem = controller.tick_problem()
+            exact = solve_exact_conic(problem)
+            assert exact.x is not None
+            x = np.concatenate([result.velocity, [0.0]])
+            objective = 0.5 * x @ problem.H @ x + problem.g @ x
+            q_query = problem.query
+            lin = q_query.whitening @ q_query.basis.T
+            predicted = problem.position + problem.linear_jacobian @ result.velocity * problem.horizon
+            level_next = np.linalg.norm(lin @ (predicted - q_query.center)) / cylinder.chi
+            if mode == "polytope":
+                assert level_next <= 1.0 + 1e-6  # inside the exact section
+                assert exact.objective <= objective + 1e-9  # the cone is the larger feasible set
+            else:
+                assert level_next <= 1.0 + 2e-3
+            rows.append(np.linalg.norm(problem.linear_jacobian @ (result.velocity - exact.x[:-1])))
+        gaps[mode] = max(rows)
+    # what the linearisation loses in end-effector velocity (m/s, for 0.15 m/s commands)
+    assert gaps["barrier"] <= 0.03
+    assert gaps["polytope"] <= 0.15
+    if level == 0.0:
+        assert gaps["polytope"] < 1e-4 and gaps["barrier"] < 1e-4  # far from the wall nothing is lost
+
+
+def test_invalid_and_out_of_range_commands(panda, cylinder) -> None:
+    controller = _controller(panda, cylinder)
+    q = _start(panda, cylinder, 50)
+    clipped = controller.step(q, np.array([5.0, 0.0, 0.0]), 0.0, 0.0)
+    controller.reset()
+    full = controller.step(q, np.array([1.0, 0.0, 0.0]), 0.0, 0.0)
+    np.testing.assert_allclose(clipped.velocity, full.velocity, atol=1e-9)
+    for bad in (np.array([np.nan, 0.0, 0.0]), np.array([np.inf, 1.0, 0.0]), np.zeros(4), "left", None):
+        controller.reset()
+        result = controller.step(q, bad, 0.0, 0.0)
+        assert result.status is ControlStatus.INVALID_INPUT
+        assert np.all(np.isfinite(result.velocity))
+        assert np.linalg.norm(result.diagnostics.predicted_linear_velocity) < 1e-3  # no motion requested
+    bad_time = controller.step(q, np.array([1.0, 0.0, 0.0]), float("nan"), 0.0)
+    assert bad_time.status is ControlStatus.STALE_INPUT
+    assert np.linalg.norm(bad_time.diagnostics.desired_linear_velocity) == 0.0
+
+
+def test_stale_command_decelerates_to_rest(panda, cylinder) -> None:
+    controller = _controller(panda, cylinder, frame="cylinder")
+    q = _start(panda, cylinder, 30)
+    command = np.array([1.0, 0.0, 0.0])
+    speeds = []
+    statuses = []
+    for k in range(500):
+        t = k * DT
+        command_time = min(t, 0.1)  # the user stops sending at t = 0.1 s
+        result = controller.step(q, command, command_time, t)
+        q = pin.integrate(panda.model, q, result.velocity * DT)
+        speeds.append(np.linalg.norm(result.diagnostics.predicted_linear_velocity))
+        statuses.append(result.status)
+    speeds = np.array(speeds)
+    assert statuses[250] is ControlStatus.STALE_INPUT and statuses[150] is ControlStatus.OK
+    assert speeds[205] > 0.1  # still moving just after the timeout (no jump)
+    assert speeds[-1] < 1e-3  # at rest after timeout + stop time
+    assert np.all(np.diff(speeds[210:]) < 1e-4)
+
+
+@pytest.mark.parametrize(
+    "q", [np.full(7, np.nan), np.zeros(6), np.array([0.0, 0.0, 0.0, np.inf, 0.0, 0.0, 0.0]), "home"]
+)
+def test_invalid_state_gives_zero_velocity(panda, cylinder, q) -> None:
+    controller = _controller(panda, cylinder)
+    result = controller.step(q, np.array([1.0, 0.0, 0.0]), 0.0, 0.0)
+    assert result.status is ControlStatus.INVALID_STATE
+    np.testing.assert_array_equal(result.velocity, np.zeros(7))
+    assert result.diagnostics.message
+
+
+def test_singular_configuration_gives_bounded_finite_joint_speeds(panda) -> None:
+    # a position singularity of the Panda (found by minimising det(J_p J_p^T) inside the limits)
+    q_singular = np.array([0.509, -0.254, -0.485, -0.389, -1.571, 2.745, -2.244])
+    p, _, jacobian = panda.kinematics(q_singular)
+    assert np.linalg.svd(jacobian[:3], compute_uv=False).min() < 1e-3
+    tube = analytic_approach_cylinder(
+        start=tuple(p - np.array([0.1, 0.0, 0.0])), goal=tuple(p + np.array([0.2, 0.0, -0.2])), start_std=0.1
+    )
+    controller = SharedController(
+        panda, tube, LinearVelocityMapping("world", deadzone=0.0), ControllerConfig(joint_margin=0.0)
+    )
+    for u in (np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
+        controller.reset()
+        result = controller.step(q_singular, u, 0.0, 0.0)
+        assert result.status in (ControlStatus.OK, ControlStatus.SLACK_ACTIVE)
+        assert np.all(np.isfinite(result.velocity))
+        assert np.all(np.abs(result.velocity) <= panda.v_max + 1e-9)
+        assert result.diagnostics.damping > controller.config.damping  # singular damping engaged
+    upward = controller.step(q_singular, np.array([0.0, 0.0, 1.0]), 0.0, 0.0)
+    assert np.linalg.norm(upward.velocity) < 1.0  # along the singular direction it does not blow up
+
+
+def test_joint_limits_hold_while_pushing(panda, cylinder) -> None:
+    controller = _controller(panda, cylinder, frame="world")
+    q = _start(panda, cylinder, 30)
+    box = controller.joint_box
+    rng = np.random.default_rng(2)
+    commands = rng.uniform(-1.0, 1.0, size=(8, 3))
+    q_log = []
+    for k in range(4000):
+        result = controller.step(q, commands[k // 500], k * DT, k * DT)
+        q = pin.integrate(panda.model, q, result.velocity * DT)
+        q_log.append(q)
+        assert np.all(result.velocity >= -panda.v_max - 1e-9) and np.all(
+            result.velocity <= panda.v_max + 1e-9
+        )
+    q_log = np.array(q_log)
+    assert np.all(q_log <= panda.q_max - box.margin + 1e-6)
+    assert np.all(q_log >= panda.q_min + box.margin - 1e-6)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_start_outside_the_cylinder_recovers_at_bounded_speed(panda, cylinder, mode) -> None:
+    controller = _controller(panda, cylinder, mode, recovery_speed=0.05)
+    q = _start(panda, cylinder, 80, level=1.6, angle=2.0)
+    q, results = _integrate(controller, panda, q, lambda t, q: np.zeros(3), 2.0)
+    levels = np.array([r.diagnostics.level for r in results])
+    speeds = np.array([np.linalg.norm(r.diagnostics.predicted_linear_velocity) for r in results])
+    assert levels[0] > 1.5 and levels[-1] <= 1.0
+    assert np.all(np.diff(levels[: np.argmax(levels <= 1.0)]) < 0.0)  # monotone recovery
+    assert speeds.max() <= 0.05 * math.sqrt(2.0) + 1e-3  # bounded by the recovery speed (two rows at most)
+    assert all(np.all(np.isfinite(r.velocity)) for r in results)
+
+
+def test_section_velocity_is_fed_forward(panda, cylinder) -> None:
+    index = 60
+    q = _start(panda, cylinder, index, level=0.99)
+    query = cylinder.locate(panda.kinematics(q)[0])
+    outward = query.basis @ (query.local / np.linalg.norm(query.local))
+    command = np.concatenate([[0.0], query.local / np.linalg.norm(query.local)])
+    controller = _controller(panda, cylinder, "barrier", frame="cylinder")
+    still = controller.step(q, command, 0.0, 0.0).diagnostics.predicted_linear_velocity @ outward
+    controller.set_cylinder(cylinder, section_velocity=0.03 * outward)
+    moving = controller.step(q, command, 0.0, 0.0).diagnostics.predicted_linear_velocity @ outward
+    assert moving - still == pytest.approx(0.03, abs=3e-3)  # follows the wall as it moves out
+    with pytest.raises(InvalidParameterError):
+        controller.set_cylinder(cylinder, section_velocity=np.array([np.nan, 0.0, 0.0]))
+
+
+def test_controller_works_on_a_ur5(cylinder) -> None:
+    ur5 = RobotModel.from_example_robot_data("ur5", "tool0")
+    q = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])
+    p, _, _ = ur5.kinematics(q)
+    tube = analytic_approach_cylinder(
+        start=tuple(p), goal=tuple(p + np.array([0.1, 0.25, 0.15])), start_std=0.03
+    )
+    controller = SharedController(
+        ur5, tube, LinearVelocityMapping("cylinder", deadzone=0.0), ControllerConfig()
+    )
+    rng = np.random.default_rng(5)
+    commands = rng.uniform(-1.0, 1.0, size=(6, 3))
+    commands[:, 0] = np.abs(commands[:, 0])
+    levels = []
+    for k in range(3000):
+        result = controller.step(q, commands[k // 500], k * DT, k * DT)
+        assert result.status is ControlStatus.OK
+        q = pin.integrate(ur5.model, q, result.velocity * DT)
+        levels.append(tube.locate(ur5.kinematics(q)[0], result.diagnostics.phase).level)
+    assert max(levels) <= 1.0 + 5e-3
+    assert result.diagnostics.phase > 0.2  # it moved along the tube
+
+
+def test_config_validation() -> None:
+    with pytest.raises(InvalidParameterError):
+        ControllerConfig(row_mode="cone")
+    with pytest.raises(InvalidParameterError):
+        ControllerConfig(dt=-1.0)
+    with pytest.raises(InvalidParameterError):
+        ControllerConfig(row_gain=2000.0, dt=0.001)
+    with pytest.raises(InvalidParameterError):
+        ControllerConfig(n_sides=2)
+
+
+def test_step_time_is_bounded(panda, cylinder) -> None:
+    """A loose regression guard (the benchmark figures are in the report): median step < 0.5 ms."""
+    controller = _controller(panda, cylinder)
+    q = _start(panda, cylinder, 50)
+    command = np.array([0.3, 0.2, 0.1])
+    times = []
+    for k in range(500):
+        start = time.perf_counter()
+        result = controller.step(q, command, k * DT, k * DT)
+        times.append(time.perf_counter() - start)
+        q = q + result.velocity * DT
+    assert np.median(times) < 5e-4

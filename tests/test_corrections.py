@@ -1,0 +1,146 @@
+"""Null-space KMP corrections (paper eq. 2): scaling, locality, vanishing where demos agree, composition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sctqp.demos import load_example_demonstrations
+from sctqp.errors import CorrectionStateError, InvalidParameterError
+from sctqp.learning import KMP, fit_reference_distribution
+
+GRID = np.linspace(0.0, 1.0, 201)
+
+
+@pytest.fixture(scope="module")
+def base_kmp() -> KMP:
+    ref = fit_reference_distribution(
+        load_example_demonstrations(), n_phases=100, rng=np.random.default_rng(0)
+    )
+    return KMP(ref, correction_speed=0.05)
+
+
+def _hold(kmp: KMP, phase: float, command, seconds: float = 1.0, dt: float = 0.01) -> np.ndarray:
+    """Start a correction at ``phase``, hold ``command`` for ``seconds``; returns the deformation on GRID."""
+    before = kmp.predict_mean(GRID)
+    kmp.start_correction(phase)
+    for _ in range(round(seconds / dt)):
+        kmp.apply_correction_command(command, dt)
+    return kmp.predict_mean(GRID) - before
+
+
+def _most_varying(kmp: KMP) -> tuple[float, np.ndarray]:
+    p_diag = np.array([kmp.correction_projector([s], s)[0] for s in GRID])
+    eigval, eigvec = np.linalg.eigh(p_diag)
+    i = int(np.argmax(eigval[:, -1]))
+    return float(GRID[i]), eigvec[i, :, -1]
+
+
+def test_correction_speed_is_metres_per_second_where_demos_vary_most(base_kmp):
+    kmp = base_kmp.copy()
+    s_max, axis = _most_varying(kmp)
+    assert s_max < 0.8  # the demonstrations vary most far from the grasp (here: the varied start points)
+    deformation = _hold(kmp, s_max, axis, seconds=1.0)
+    i = int(np.argmin(np.abs(GRID - s_max)))
+    assert np.linalg.norm(deformation[i]) == pytest.approx(0.05, rel=1e-9)
+    assert np.abs(deformation).max() <= 0.05 * (1 + 1e-9) * np.sqrt(3)
+    # half a second moves half as far: linear in the integral of the command
+    other = base_kmp.copy()
+    half = _hold(other, s_max, axis, seconds=0.5)
+    np.testing.assert_allclose(half, 0.5 * deformation, rtol=1e-9, atol=1e-12)
+
+
+def test_deformation_vanishes_where_demonstrations_agree(base_kmp):
+    kmp = base_kmp.copy()
+    mid = _hold(kmp, 0.45, [0.0, 1.0, 0.0])
+    at_mid = np.linalg.norm(mid[90])
+    assert at_mid > 0.005
+    assert np.linalg.norm(mid[-1]) < 1e-3 * at_mid  # the grasp pose does not move
+    goal = _hold(base_kmp.copy(), 1.0, [0.0, 1.0, 0.0])
+    assert np.linalg.norm(goal, axis=1).max() < 0.05 * at_mid  # pushing at the goal hardly moves anything
+
+
+def test_deformation_is_local_in_phase(base_kmp):
+    s_hat = 0.4
+    deformation = np.linalg.norm(_hold(base_kmp.copy(), s_hat, [0.0, 1.0, 0.0]), axis=1)
+    peak = deformation.max()
+    assert abs(GRID[np.argmax(deformation)] - s_hat) < 0.05
+    distance = np.abs(GRID - s_hat)
+    # decays with the distance to s_hat: the envelope beyond each distance keeps shrinking
+    envelope = [deformation[distance >= r].max() for r in (0.1, 0.2, 0.3)]
+    assert envelope[0] < 0.8 * peak and envelope[1] < 0.2 * peak and envelope[2] < 0.02 * peak
+    assert envelope[0] > envelope[1] > envelope[2]
+
+
+def test_corrections_compose_and_commands_accumulate(base_kmp):
+    a = _hold(base_kmp.copy(), 0.3, [0.5, -1.0, 0.2])
+    b = _hold(base_kmp.copy(), 0.6, [0.0, 0.3, 1.0])
+    both = base_kmp.copy()
+    _hold(both, 0.3, [0.5, -1.0, 0.2])
+    _hold(both, 0.6, [0.0, 0.3, 1.0])
+    np.testing.assert_allclose(both.predict_mean(GRID) - base_kmp.predict_mean(GRID), a + b, atol=1e-12)
+    assert len(both.corrections) == 2 and both.active_correction == 1
+    # several small commands == one long one; the deformation is P(s*, s_hat) w
+    one = base_kmp.copy()
+    one.start_correction(0.3)
+    one.apply_correction_command([0.5, -1.0, 0.2], 1.0)
+    np.testing.assert_allclose(one.predict_mean(GRID) - base_kmp.predict_mean(GRID), a, atol=1e-12)
+    ((phase, amount),) = one.corrections
+    assert phase == 0.3
+    np.testing.assert_allclose(amount, one.correction_gain * np.array([0.5, -1.0, 0.2]))
+    projected = np.einsum("qde,e->qd", one.correction_projector(GRID, 0.3), amount)
+    np.testing.assert_allclose(projected, a, atol=1e-12)
+    # derivative includes the correction
+    h = 1e-6
+    fd = (one.predict_mean(0.35 + h) - one.predict_mean(0.35 - h)) / (2 * h)
+    np.testing.assert_allclose(one.predict_mean_derivative(0.35), fd, rtol=1e-5, atol=1e-6)
+
+
+def test_covariance_and_factor_unchanged_and_clear(base_kmp):
+    kmp = base_kmp.copy()
+    factor = kmp.factor
+    cov = kmp.predict_covariance(GRID)
+    mean = kmp.predict_mean(GRID)
+    _hold(kmp, 0.5, [1.0, 1.0, 0.0])
+    _hold(kmp, 0.2, [0.0, -1.0, 1.0])
+    assert kmp.factor is factor  # no refactorisation
+    np.testing.assert_array_equal(kmp.predict_covariance(GRID), cov)
+    assert np.abs(kmp.predict_mean(GRID) - mean).max() > 0.01
+    np.testing.assert_array_equal(kmp.predict_mean_without_corrections(GRID), mean)
+    # the original is untouched by work on its copy, and the copy shares the factor
+    np.testing.assert_array_equal(base_kmp.predict_mean(GRID), mean)
+    assert kmp.factor is base_kmp.factor
+    kmp.clear_corrections()
+    np.testing.assert_allclose(kmp.predict_mean(GRID), mean, atol=1e-15)
+    assert kmp.corrections == [] and kmp.active_correction is None
+
+
+def test_corrections_survive_a_via_point(base_kmp):
+    kmp = base_kmp.copy()
+    _hold(kmp, 0.3, [0.0, 1.0, 0.0])
+    target = kmp.predict_mean(0.7)[0] + np.array([0.0, 0.0, 0.02])
+    kmp.add_via_point(0.7, target, 1e-8 * np.eye(3))
+    fresh = base_kmp.copy()
+    fresh.add_via_point(0.7, target, 1e-8 * np.eye(3), method="full")
+    _hold(fresh, 0.3, [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(kmp.predict_mean(GRID), fresh.predict_mean(GRID), atol=1e-9)
+
+
+def test_bad_commands_raise_clearly(base_kmp):
+    kmp = base_kmp.copy()
+    with pytest.raises(CorrectionStateError, match="start_correction"):
+        kmp.apply_correction_command([1.0, 0.0, 0.0], 0.01)
+    kmp.start_correction(0.5)
+    with pytest.raises(InvalidParameterError, match="finite"):
+        kmp.apply_correction_command([np.nan, 0.0, 0.0], 0.01)
+    with pytest.raises(InvalidParameterError, match=r"shape \(3,\)"):
+        kmp.apply_correction_command([1.0, 0.0], 0.01)
+    with pytest.raises(InvalidParameterError, match="dt"):
+        kmp.apply_correction_command([1.0, 0.0, 0.0], np.inf)
+    with pytest.raises(InvalidParameterError, match="finite"):
+        kmp.start_correction(np.nan)
+    # a rejected command leaves the skill as it was
+    np.testing.assert_array_equal(kmp.predict_mean(GRID), base_kmp.predict_mean(GRID))
+    kmp.end_correction()
+    with pytest.raises(CorrectionStateError):
+        kmp.apply_correction_command([1.0, 0.0, 0.0], 0.01)

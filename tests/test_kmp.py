@@ -1,0 +1,267 @@
+"""KMP: mean/covariance against the formulas and known references, derivative, via-points, factor updates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sctqp.demos import load_example_demonstrations
+from sctqp.errors import InvalidParameterError
+from sctqp.learning import KMP, ReferenceDistribution, fit_reference_distribution
+from sctqp.learning.cholesky import border_factor, cholesky_lower, modify_factor
+
+
+def _rotation_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def analytic_mean(s: np.ndarray) -> np.ndarray:
+    return np.stack([0.35 + 0.25 * s, 0.1 * np.sin(np.pi * s), 0.55 - 0.25 * s**2], axis=-1)
+
+
+def analytic_covariance(s: np.ndarray) -> np.ndarray:
+    sd = np.stack([0.04 * (1.1 - s), 0.02 * (1.2 - s), 0.01 + 0.01 * np.sin(np.pi * s)], axis=-1)
+    out = np.empty((s.size, 3, 3))
+    for i, si in enumerate(s):
+        r = _rotation_z(1.2 * si)
+        out[i] = r @ np.diag(sd[i] ** 2) @ r.T
+    return out
+
+
+@pytest.fixture(scope="module")
+def analytic_reference() -> ReferenceDistribution:
+    s = np.linspace(0.0, 1.0, 100)
+    return ReferenceDistribution(s, analytic_mean(s), analytic_covariance(s))
+
+
+@pytest.fixture(scope="module")
+def example_reference() -> ReferenceDistribution:
+    return fit_reference_distribution(
+        load_example_demonstrations(), n_phases=100, rng=np.random.default_rng(0)
+    )
+
+
+def _dense_formulas(ref: ReferenceDistribution, scale: float, lam: float, lam_c: float, q: np.ndarray):
+    """Eq. (1) and the KMP covariance bracket with plain numpy (np.linalg.solve), for comparison."""
+    d = ref.dim
+
+    def kern(a, b):
+        return np.exp(-((a[:, None] - b[None, :]) ** 2) / (2.0 * scale**2))
+
+    big_k = np.kron(kern(ref.phases, ref.phases), np.eye(d))
+    sigma = np.zeros_like(big_k)
+    for n in range(ref.n_points):
+        sigma[n * d : (n + 1) * d, n * d : (n + 1) * d] = ref.covariances[n]
+    mu = ref.means.reshape(-1)
+    means, brackets = [], []
+    for s in q:
+        ks = np.kron(kern(np.array([s]), ref.phases), np.eye(d))
+        means.append(ks @ np.linalg.solve(big_k + lam * sigma, mu))
+        brackets.append(np.eye(d) - ks @ np.linalg.solve(big_k + lam_c * sigma, ks.T))
+    return np.array(means), np.array(brackets)
+
+
+def test_matches_dense_formulas_with_a_fixed_scale():
+    rng = np.random.default_rng(3)
+    s = np.sort(rng.uniform(0.0, 1.0, 15))
+    ref = ReferenceDistribution(s, analytic_mean(s), analytic_covariance(s))
+    kmp = KMP(ref, length_scale=0.1, regularization=0.3, covariance_regularization=2.0, covariance_scale=7.0)
+    q = np.linspace(-0.1, 1.1, 13)
+    mean, bracket = _dense_formulas(ref, 0.1, 0.3, 2.0, q)
+    np.testing.assert_allclose(kmp.predict_mean(q), mean, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(kmp.predict_covariance(q), 7.0 * bracket, rtol=1e-7, atol=1e-12)
+    m, c = kmp.predict(q)
+    np.testing.assert_array_equal(m, kmp.predict_mean(q))
+    np.testing.assert_array_equal(c, kmp.predict_covariance(q))
+
+
+def test_reproduces_a_known_reference(analytic_reference):
+    kmp = KMP(analytic_reference)
+    s = np.linspace(0.0, 1.0, 301)  # on and between the reference phases
+    np.testing.assert_allclose(kmp.predict_mean(s), analytic_mean(s), atol=1e-3)
+    cov = kmp.predict_covariance(s)
+    target = analytic_covariance(s)
+    rel = np.linalg.norm(cov - target, axis=(1, 2)) / np.linalg.norm(target, axis=(1, 2))
+    assert np.median(rel) < 0.05 and rel.max() < 0.25, (np.median(rel), rel.max())
+    err = kmp.covariance_reproduction_error()
+    assert err.max() < 0.25
+
+
+def test_calibrated_covariance_reproduces_the_bundled_demos(example_reference):
+    """Tolerance reached with the defaults (l = 0.05, lambda = lambda_c = 0.1) on the bundled demos.
+
+    Relative Frobenius error ||C(s_n) - Sigma_n|| / ||Sigma_n|| measured: median 0.095, max 0.27 over s in
+    [0, 0.95], worst 0.53 at s = 0.99, where Sigma shrinks by a factor ~100 within a few kernel widths. The
+    asserted bounds leave a little margin. Without the leverage correction the best scalar scale reaches 1.7
+    (at the goal), and the peers' plain N / lambda_c is off by ~100x.
+    """
+    kmp = KMP(example_reference)
+    err = kmp.covariance_reproduction_error()
+    s = example_reference.phases
+    target = example_reference.covariances
+    assert np.median(err) < 0.12
+    assert err[s <= 0.95].max() < 0.3
+    assert err.max() < 0.6
+    # the best plain scalar (no leverage correction), fitted with the same relative weights, is much worse
+    raw = KMP(example_reference, covariance_scale=1.0).predict_covariance(s)
+    weight = 1.0 / np.einsum("nde,nde->n", target, target)
+    scale = np.sum(weight * np.einsum("nde,nde->n", raw, target)) / np.sum(
+        weight * np.einsum("nde,nde->n", raw, raw)
+    )
+    plain = np.linalg.norm(scale * raw - target, axis=(1, 2)) / np.linalg.norm(target, axis=(1, 2))
+    assert plain.max() > 2.5 * err.max()
+    # the mean follows the reference to a millimetre
+    np.testing.assert_allclose(kmp.predict_mean(s), example_reference.means, atol=1e-3)
+
+
+def test_covariances_symmetric_positive_definite_and_vectorised(example_reference):
+    kmp = KMP(example_reference)
+    q = np.random.default_rng(0).uniform(0.0, 1.0, 40)
+    cov = kmp.predict_covariance(q)
+    np.testing.assert_array_equal(cov, np.swapaxes(cov, 1, 2))
+    assert np.all(np.linalg.eigvalsh(cov) > 0.0)
+    single = np.array([kmp.predict_covariance(x)[0] for x in q])
+    np.testing.assert_allclose(cov, single, rtol=1e-9, atol=1e-13)
+    np.testing.assert_allclose(kmp.predict_mean(q), np.array([kmp.predict_mean(x)[0] for x in q]), atol=1e-14)
+
+
+@settings(max_examples=25, deadline=None)
+@given(s=st.floats(0.0, 1.0))
+def test_mean_derivative_matches_finite_differences(example_reference, s):
+    kmp = KMP(example_reference)
+    h = 1e-6
+    fd = (kmp.predict_mean(s + h) - kmp.predict_mean(s - h)) / (2 * h)
+    np.testing.assert_allclose(kmp.predict_mean_derivative(s), fd, rtol=1e-5, atol=1e-6)
+
+
+def test_kernel_drops_subnormal_entries(analytic_reference):
+    kmp = KMP(analytic_reference, length_scale=0.02)
+    k = kmp.kernel(analytic_reference.phases, analytic_reference.phases)
+    assert np.all((k == 0.0) | (k >= 1e-16)) and np.any(k == 0.0)
+    np.testing.assert_allclose(np.diag(k), 1.0)
+    # the convention: k(s, s') = exp(-(s - s')^2 / (2 l^2))
+    assert kmp.kernel([0.0], [0.02])[0, 0] == pytest.approx(np.exp(-0.5))
+
+
+# --- Cholesky helpers ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("block", [7, 48])  # several column blocks / a single one
+def test_rank_one_updates_and_downdates_and_bordering(block):
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(25, 25))
+    a = a @ a.T + 25 * np.eye(25)
+    lower = cholesky_lower(a)
+    w = np.zeros((25, 3))
+    w[10:] = rng.normal(size=(15, 3))
+    signs = np.array([-1.0, 1.0, -1.0])
+    new = modify_factor(lower, w, signs, block=block)
+    np.testing.assert_allclose(new @ new.T, a + (w * signs) @ w.T, atol=1e-11)
+    np.testing.assert_array_equal(new[:10, :10], lower[:10, :10])  # untouched leading columns
+    assert np.all(np.diag(new) > 0) and np.all(np.triu(new, 1) == 0.0)
+    np.testing.assert_allclose(new, np.linalg.cholesky(a + (w * signs) @ w.T), atol=1e-12)
+    with pytest.raises(InvalidParameterError, match="not positive definite"):
+        modify_factor(lower, 10.0 * np.eye(25)[:, :1] * np.sqrt(a[0, 0]), np.array([-1.0]))
+    with pytest.raises(InvalidParameterError, match="signs"):
+        modify_factor(lower, w, np.array([1.0, 0.5, -1.0]))
+    b = rng.normal(size=(25, 2))
+    c = b.T @ np.linalg.solve(a, b) + np.eye(2)
+    full = np.block([[a, b], [b.T, c]])
+    bordered = border_factor(lower, b, c)
+    np.testing.assert_allclose(bordered @ bordered.T, full, atol=1e-11)
+
+
+# --- via-points ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("tolerance", [None, 0.0])  # replace the nearest point / append a new one
+def test_via_point_incremental_equals_full_and_is_passed(example_reference, tolerance):
+    kmp = KMP(example_reference)
+    phase = 0.5
+    target = kmp.predict_mean(phase)[0] + np.array([0.0, 0.04, -0.02])
+    small = 1e-8 * np.eye(3)
+    before_cov = kmp.predict_covariance(phase)[0]
+    inc, full = kmp.copy(), kmp.copy()
+    i_inc = inc.add_via_point(phase, target, small, method="incremental", tolerance=tolerance)
+    i_full = full.add_via_point(phase, target, small, method="full", tolerance=tolerance)
+    assert i_inc == i_full
+    n = example_reference.n_points
+    if tolerance is None:
+        assert i_inc == int(np.argmin(np.abs(example_reference.phases - phase))) and inc.n_points == n
+    else:
+        assert i_inc == n and inc.n_points == n + 1
+    s_via = inc.reference.phases[i_inc]
+    q = np.linspace(0.0, 1.0, 201)
+    np.testing.assert_allclose(inc.predict_mean(q), full.predict_mean(q), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(inc.predict_covariance(q), full.predict_covariance(q), rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(inc.factor, full.factor, rtol=0, atol=1e-9)
+    # passes through the via-point, the covariance shrinks there, and the original is untouched
+    np.testing.assert_allclose(inc.predict_mean(s_via)[0], target, atol=1e-5)
+    assert np.trace(inc.predict_covariance(s_via)[0]) < 1e-3 * np.trace(before_cov)
+    np.testing.assert_array_equal(kmp.predict_covariance(phase)[0], before_cov)
+    # far from the via-point the skill is unchanged
+    np.testing.assert_allclose(inc.predict_mean(0.0), kmp.predict_mean(0.0), atol=1e-4)
+
+
+def test_incremental_via_points_with_separate_lambdas_and_large_change(analytic_reference):
+    kmp = KMP(analytic_reference, regularization=0.05, covariance_regularization=0.5)
+    inc, full = kmp.copy(), kmp.copy()
+    for phase, offset, cov in [
+        (0.3, [0.02, 0, 0], 1e-7),
+        (0.8, [0, -0.03, 0.01], 1e-6),
+        (0.3, [0, 0, 0], 1e-2),
+    ]:
+        target = kmp.predict_mean(phase)[0] + np.asarray(offset)
+        inc.add_via_point(phase, target, cov * np.eye(3), method="incremental")
+        full.add_via_point(phase, target, cov * np.eye(3), method="full")
+    q = np.linspace(0.0, 1.0, 101)
+    np.testing.assert_allclose(inc.predict_mean(q), full.predict_mean(q), atol=1e-10)
+    np.testing.assert_allclose(inc.predict_covariance(q), full.predict_covariance(q), rtol=1e-8, atol=1e-12)
+
+
+def test_via_point_rejects_bad_input(analytic_reference):
+    kmp = KMP(analytic_reference)
+    with pytest.raises(InvalidParameterError, match="method"):
+        kmp.add_via_point(0.5, np.zeros(3), np.eye(3), method="fast")  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameterError, match="mean"):
+        kmp.add_via_point(0.5, np.zeros(2), np.eye(3))
+    with pytest.raises(InvalidParameterError, match="covariance"):
+        kmp.add_via_point(0.5, np.zeros(3), np.eye(2))
+    with pytest.raises(InvalidParameterError, match="positive definite"):
+        kmp.add_via_point(0.5, np.zeros(3), -np.eye(3))
+    with pytest.raises(InvalidParameterError, match="finite"):
+        kmp.add_via_point(np.nan, np.zeros(3), np.eye(3))
+    with pytest.raises(InvalidParameterError, match="tolerance"):
+        kmp.add_via_point(0.5, np.zeros(3), np.eye(3), tolerance=-1.0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"length_scale": 0.0}, "length_scale"),
+        ({"regularization": -1.0}, "regularization"),
+        ({"covariance_regularization": np.inf}, "covariance_regularization"),
+        ({"covariance_scale": "auto"}, "calibrated"),
+        ({"correction_speed": 0.0}, "correction_speed"),
+    ],
+)
+def test_constructor_rejects_bad_parameters(analytic_reference, kwargs, needle):
+    with pytest.raises(InvalidParameterError, match=needle):
+        KMP(analytic_reference, **kwargs)
+
+
+def test_predict_rejects_non_finite_phases(analytic_reference):
+    kmp = KMP(analytic_reference)
+    with pytest.raises(InvalidParameterError, match="finite"):
+        kmp.predict_mean([0.1, np.nan])
+    with pytest.raises(InvalidParameterError, match="1-D"):
+        kmp.predict_covariance(np.zeros((2, 2)))
+
+
+def test_fit_from_demonstrations():
+    kmp = KMP.fit(load_example_demonstrations(), n_phases=60, n_components=6, rng=np.random.default_rng(0))
+    assert kmp.dim == 3 and kmp.n_points == 60
+    np.testing.assert_allclose(kmp.predict_mean(1.0)[0], [0.6, 0.0, 0.30], atol=0.01)

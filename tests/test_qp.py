@@ -1,0 +1,215 @@
+"""The persistent proxsuite QP, the joint-limit box and the cylinder rows."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from sctqp.control.constraints import CylinderRows, JointVelocityBox
+from sctqp.control.constraints.cylinder_rows import PAD_UPPER
+from sctqp.control.examples import analytic_approach_cylinder
+from sctqp.control.qp import QPOutcome, QPSettings, TickQP
+from sctqp.control.reference import TickProblem, solve_with_qpsolvers
+from sctqp.errors import InvalidParameterError
+
+
+def _random_problem(rng: np.random.Generator, n: int = 8, n_in: int = 9) -> TickQP:
+    qp = TickQP(n, n_in)
+    m = rng.normal(size=(n, n))
+    qp.H[:] = m @ m.T + 0.1 * np.eye(n)
+    qp.g[:] = rng.normal(size=n)
+    qp.C[:] = rng.normal(size=(n_in, n))
+    qp.u[:] = rng.uniform(0.0, 0.5, size=n_in)
+    qp.u[-2:] = PAD_UPPER  # padded rows
+    qp.l_box[:] = -0.5
+    qp.u_box[:] = 0.5
+    return qp
+
+
+def _as_problem(qp: TickQP) -> TickProblem:
+    return TickProblem(
+        H=qp.H.copy(), g=qp.g.copy(), C=qp.C.copy(), l=qp.l.copy(), u=qp.u.copy(), l_box=qp.l_box.copy(),
+        u_box=qp.u_box.copy(), nv=qp.n - 1, position=np.zeros(3), linear_jacobian=np.zeros((3, qp.n - 1)),
+        query=None, chi=1.0, horizon=1.0, caps=(),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_kkt_residuals_small_and_agree_with_daqp_and_clarabel(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    qp = _random_problem(rng)
+    assert qp.solve() is QPOutcome.SOLVED
+    x = qp.x
+    z_in, z_box = qp.dual_inequality, qp.dual_box
+    stationarity = qp.H @ x + qp.g + qp.C.T @ z_in + z_box
+    assert np.abs(stationarity).max() < 1e-6
+    assert np.all(qp.C @ x <= qp.u + 1e-7)
+    assert np.all(qp.l_box - 1e-12 <= x) and np.all(x <= qp.u_box + 1e-12)
+    # complementarity: multipliers only on active rows
+    slack_rows = qp.u - qp.C @ x
+    assert np.all(np.abs(z_in * np.minimum(slack_rows, 1e3)) < 1e-6)
+    for solver in ("daqp", "clarabel"):
+        reference = solve_with_qpsolvers(_as_problem(qp), solver)
+        np.testing.assert_allclose(x, reference.x, atol=1e-6)
+
+
+def test_warm_started_resolve_of_perturbed_problem_matches_cold_solution() -> None:
+    rng = np.random.default_rng(7)
+    qp = _random_problem(rng)
+    assert qp.solve() is QPOutcome.SOLVED
+    qp.g[:] += 0.05 * rng.normal(size=qp.n)
+    assert qp.solve() is QPOutcome.SOLVED
+    reference = solve_with_qpsolvers(_as_problem(qp), "daqp")
+    np.testing.assert_allclose(qp.x, reference.x, atol=1e-6)
+
+
+@pytest.mark.parametrize("where", ["u", "u_box", "l_box", "g", "H", "C"])
+def test_non_finite_input_is_refused_before_solving(where: str) -> None:
+    qp = _random_problem(np.random.default_rng(1))
+    getattr(qp, where).reshape(-1)[0] = np.nan
+    start = time.perf_counter()
+    assert qp.solve() is QPOutcome.NON_FINITE_INPUT
+    assert time.perf_counter() - start < 0.01
+
+
+def test_infeasible_problem_is_not_reported_solved() -> None:
+    qp = TickQP(2, 1, QPSettings(max_iter=100, max_iter_in=50))
+    qp.H[:] = np.eye(2)
+    qp.C[0] = [1.0, 0.0]
+    qp.u[0] = -2.0  # x0 <= -2 but the box says x0 >= -1
+    qp.l_box[:] = -1.0
+    qp.u_box[:] = 1.0
+    outcome = qp.solve()
+    assert outcome is not QPOutcome.SOLVED
+
+
+def test_invalid_settings_raise() -> None:
+    with pytest.raises(InvalidParameterError):
+        QPSettings(eps_abs=0.0)
+    with pytest.raises(InvalidParameterError):
+        QPSettings(max_iter=0)
+
+
+# ----------------------------------------------------------------------------- joint-limit box
+
+
+def _box() -> JointVelocityBox:
+    return JointVelocityBox(
+        np.array([-1.0, -2.0]), np.array([1.0, 0.5]), np.array([2.0, 1.0]), margin=0.1, gain=20.0
+    )
+
+
+def test_joint_box_contains_zero_and_is_never_empty() -> None:
+    box = _box()
+    for q in np.random.default_rng(0).uniform(-3.0, 3.0, size=(500, 2)):
+        lower, upper = box.bounds(q)
+        assert np.all(lower <= 0.0) and np.all(upper >= 0.0)
+        assert np.all(lower >= -box.v_max) and np.all(upper <= box.v_max)
+
+
+def test_joint_box_outside_limits_forbids_moving_further_out() -> None:
+    box = _box()
+    lower, upper = box.bounds(np.array([1.5, -2.5]))
+    assert upper[0] == 0.0 and lower[0] == -2.0  # may come back at full speed, not go further
+    assert lower[1] == 0.0 and upper[1] == 1.0
+
+
+def test_joint_box_integration_never_crosses_the_margin() -> None:
+    box = _box()
+    dt = 0.001
+    q = np.array([0.0, 0.0])
+    for _ in range(3000):  # push up at the largest allowed speed
+        _, upper = box.bounds(q)
+        q = q + upper * dt
+    assert np.all(q <= box.q_max - box.margin + 1e-12)
+    assert q[0] > box.q_max[0] - box.margin - 1e-3  # and it does get close
+
+
+# ----------------------------------------------------------------------------- cylinder rows
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    return analytic_approach_cylinder()
+
+
+def test_polytope_rows_are_the_cylinders_rows_normalised(cylinder) -> None:
+    rows = CylinderRows("polytope", n_sides=8, gain=50.0, recovery_speed=10.0, end_cap=False, start_cap=False)
+    rng = np.random.default_rng(0)
+    for index in (20, 100, 170):
+        point = cylinder.centers[index] + 0.01 * rng.normal(size=3)
+        query = cylinder.locate(point)
+        rows.compute(cylinder, query, point)
+        a, b = cylinder.polytope_rows(query, 8)
+        norms = np.linalg.norm(a, axis=1)
+        np.testing.assert_allclose(rows.directions, a / norms[:, None], atol=1e-12)
+        np.testing.assert_allclose(rows.upper, 50.0 * (b - a @ point) / norms, atol=1e-9)
+
+
+def test_polytope_is_inside_the_section_ellipse_and_touches_it(cylinder) -> None:
+    """Points on the polytope's boundary (in the section plane) have level in [cos(pi/n), 1]."""
+    rows = CylinderRows("polytope", n_sides=8, gain=1.0, end_cap=False, start_cap=False)
+    index = 80
+    center = cylinder.centers[index]
+    query = cylinder.locate(center)
+    rows.compute(cylinder, query, center)
+    levels = []
+    for angle in np.linspace(0.0, 2.0 * np.pi, 721):
+        direction = query.basis @ np.array([np.cos(angle), np.sin(angle)])
+        # distance to the polytope along direction: min over rows with positive projection
+        projections = rows.directions @ direction
+        distance = np.min(rows.upper[projections > 1e-12] / projections[projections > 1e-12])
+        levels.append(cylinder.locate(center + distance * direction, query.phase).level)
+    levels = np.array(levels)
+    assert levels.max() <= 1.0 + 1e-6
+    assert levels.min() >= np.cos(np.pi / 8) - 1e-6
+    assert levels.max() > 0.999  # vertices lie on the ellipse
+
+
+def test_barrier_row_points_outward_and_scales_with_distance(cylinder) -> None:
+    rows = CylinderRows("barrier", gain=10.0, recovery_speed=0.05, end_cap=False, start_cap=False)
+    query0 = cylinder.locate(cylinder.centers[60])
+    outward = query0.basis[:, 0]
+    uppers = []
+    for fraction in (0.2, 0.5, 0.9):
+        point = cylinder.centers[60] + fraction * 0.05 * outward
+        query = cylinder.locate(point, query0.phase)
+        rows.compute(cylinder, query, point)
+        direction = rows.directions[0]
+        # moving along the row direction increases the level
+        step = cylinder.locate(point + 1e-4 * direction, query.phase).level - query.level
+        assert step > 0.0
+        uppers.append(rows.upper[0])
+    assert uppers[0] > uppers[1] > uppers[2] > 0.0  # less room closer to the wall
+
+
+def test_rows_outside_ask_for_bounded_recovery(cylinder) -> None:
+    rows = CylinderRows("polytope", n_sides=8, gain=50.0, recovery_speed=0.05)
+    query0 = cylinder.locate(cylinder.centers[60])
+    point = cylinder.centers[60] + 0.3 * query0.basis[:, 0]  # far outside
+    query = cylinder.locate(point, query0.phase)
+    assert query.level > 1.5
+    rows.compute(cylinder, query, point)
+    assert rows.upper.min() == pytest.approx(-0.05)
+
+
+def test_section_velocity_shifts_the_rows(cylinder) -> None:
+    rows = CylinderRows("polytope", n_sides=8, end_cap=False, start_cap=False)
+    point = cylinder.centers[60]
+    query = cylinder.locate(point)
+    rows.compute(cylinder, query, point)
+    static = rows.upper.copy()
+    velocity = np.array([0.01, -0.02, 0.03])
+    rows.compute(cylinder, query, point, velocity)
+    np.testing.assert_allclose(rows.upper - static, rows.directions @ velocity, atol=1e-12)
+
+
+def test_caps_activate_near_the_ends(cylinder) -> None:
+    rows = CylinderRows("barrier", end_cap=True, start_cap=True, end_cap_phase=0.9, start_cap_phase=0.1)
+    for phase_index, expect_end, expect_start in ((5, False, True), (100, False, False), (195, True, False)):
+        point = cylinder.centers[phase_index]
+        rows.compute(cylinder, cylinder.locate(point), point)
+        assert (rows.upper[1] < PAD_UPPER) == expect_end
+        assert (rows.upper[2] < PAD_UPPER) == expect_start
