@@ -84,9 +84,11 @@ def test_outward_command_stops_at_the_wall(panda, cylinder, mode, angle) -> None
     levels = np.array([r.diagnostics.level for r in results])
     assert levels.max() <= 1.0 + 1e-3
     assert levels[-1] > (0.9 if mode == "polytope" else 0.98)  # it reached the wall
-    # and stopped there (the polytope first slides along a face to the vertex the command points to)
-    final = results[-1].diagnostics
-    assert np.linalg.norm(final.predicted_linear_velocity) < 0.01
+    # and stays on it: the level settles (the end effector may slide along the wall where the wall is tilted,
+    # e.g. backward toward wider sections of this narrowing cylinder, or along a polytope face to a vertex)
+    assert levels[-200:].max() - levels[-200:].min() < 0.01
+    speed = np.linalg.norm(results[-1].diagnostics.predicted_linear_velocity)
+    assert speed < 0.5 * 0.15  # most of the outward command is blocked
     assert all(r.status is ControlStatus.OK for r in results)
 
 
@@ -258,8 +260,8 @@ def test_start_outside_the_cylinder_recovers_at_bounded_speed(panda, cylinder, m
     q, results = _integrate(controller, panda, q, lambda t, q: np.zeros(3), 2.0)
     levels = np.array([r.diagnostics.level for r in results])
     speeds = np.array([np.linalg.norm(r.diagnostics.predicted_linear_velocity) for r in results])
-    assert levels[0] > 1.5 and levels[-1] <= 1.0
-    assert np.all(np.diff(levels[: np.argmax(levels <= 1.0)]) < 0.0)  # monotone recovery
+    assert levels[0] > 1.5 and levels[-1] <= 1.0 + 1e-6
+    assert np.all(np.diff(levels[: np.argmax(levels <= 1.0 + 1e-6)]) < 0.0)  # monotone recovery
     assert speeds.max() <= 0.05 * math.sqrt(2.0) + 1e-3  # bounded by the recovery speed (two rows at most)
     assert all(np.all(np.isfinite(r.velocity)) for r in results)
 
@@ -325,3 +327,14 @@ def test_step_time_is_bounded(panda, cylinder) -> None:
         times.append(time.perf_counter() - start)
         q = q + result.velocity * DT
     assert np.median(times) < 5e-4
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_wall_margin_pulls_the_wall_in(panda, cylinder, mode) -> None:
+    controller = _controller(panda, cylinder, mode, frame="cylinder", wall_margin=0.05)
+    q = _start(panda, cylinder, 60)
+    q, results = _integrate(controller, panda, q, lambda t, q: np.array([0.0, 1.0, 0.0]), 1.5)
+    levels = np.array([r.diagnostics.level for r in results])
+    top = 0.95 * (np.cos(np.pi / 8) if mode == "polytope" else 1.0)
+    assert levels.max() <= 0.95 + 1e-3
+    assert levels[-1] > top - 0.01

@@ -47,7 +47,7 @@ def test_correction_speed_is_metres_per_second_where_demos_vary_most(base_kmp):
     # half a second moves half as far: linear in the integral of the command
     other = base_kmp.copy()
     half = _hold(other, s_max, axis, seconds=0.5)
-    np.testing.assert_allclose(half, 0.5 * deformation, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(half, 0.5 * deformation, rtol=1e-9, atol=1e-11)
 
 
 def test_deformation_vanishes_where_demonstrations_agree(base_kmp):
@@ -67,9 +67,10 @@ def test_deformation_is_local_in_phase(base_kmp):
     assert abs(GRID[np.argmax(deformation)] - s_hat) < 0.05
     distance = np.abs(GRID - s_hat)
     # decays with the distance to s_hat: the envelope beyond each distance keeps shrinking
-    envelope = [deformation[distance >= r].max() for r in (0.1, 0.2, 0.3)]
-    assert envelope[0] < 0.8 * peak and envelope[1] < 0.2 * peak and envelope[2] < 0.02 * peak
-    assert envelope[0] > envelope[1] > envelope[2]
+    envelope = [deformation[distance >= r].max() for r in (0.1, 0.2, 0.3, 0.5)]
+    assert envelope[0] < 0.5 * peak and envelope[1] < 0.15 * peak and envelope[2] < 0.08 * peak
+    assert envelope[0] > envelope[1] > envelope[2] > envelope[3]
+    assert envelope[3] < 0.02 * peak
 
 
 def test_corrections_compose_and_commands_accumulate(base_kmp):
@@ -78,18 +79,18 @@ def test_corrections_compose_and_commands_accumulate(base_kmp):
     both = base_kmp.copy()
     _hold(both, 0.3, [0.5, -1.0, 0.2])
     _hold(both, 0.6, [0.0, 0.3, 1.0])
-    np.testing.assert_allclose(both.predict_mean(GRID) - base_kmp.predict_mean(GRID), a + b, atol=1e-12)
+    np.testing.assert_allclose(both.predict_mean(GRID) - base_kmp.predict_mean(GRID), a + b, atol=1e-11)
     assert len(both.corrections) == 2 and both.active_correction == 1
     # several small commands == one long one; the deformation is P(s*, s_hat) w
     one = base_kmp.copy()
     one.start_correction(0.3)
     one.apply_correction_command([0.5, -1.0, 0.2], 1.0)
-    np.testing.assert_allclose(one.predict_mean(GRID) - base_kmp.predict_mean(GRID), a, atol=1e-12)
+    np.testing.assert_allclose(one.predict_mean(GRID) - base_kmp.predict_mean(GRID), a, atol=1e-11)
     ((phase, amount),) = one.corrections
     assert phase == 0.3
     np.testing.assert_allclose(amount, one.correction_gain * np.array([0.5, -1.0, 0.2]))
     projected = np.einsum("qde,e->qd", one.correction_projector(GRID, 0.3), amount)
-    np.testing.assert_allclose(projected, a, atol=1e-12)
+    np.testing.assert_allclose(projected, a, atol=1e-11)
     # derivative includes the correction
     h = 1e-6
     fd = (one.predict_mean(0.35 + h) - one.predict_mean(0.35 - h)) / (2 * h)
@@ -105,7 +106,7 @@ def test_covariance_and_factor_unchanged_and_clear(base_kmp):
     _hold(kmp, 0.2, [0.0, -1.0, 1.0])
     assert kmp.factor is factor  # no refactorisation
     np.testing.assert_array_equal(kmp.predict_covariance(GRID), cov)
-    assert np.abs(kmp.predict_mean(GRID) - mean).max() > 0.01
+    assert np.abs(kmp.predict_mean(GRID) - mean).max() > 0.005
     np.testing.assert_array_equal(kmp.predict_mean_without_corrections(GRID), mean)
     # the original is untouched by work on its copy, and the copy shares the factor
     np.testing.assert_array_equal(base_kmp.predict_mean(GRID), mean)

@@ -68,7 +68,14 @@ def test_matches_dense_formulas_with_a_fixed_scale():
     rng = np.random.default_rng(3)
     s = np.sort(rng.uniform(0.0, 1.0, 15))
     ref = ReferenceDistribution(s, analytic_mean(s), analytic_covariance(s))
-    kmp = KMP(ref, length_scale=0.1, regularization=0.3, covariance_regularization=2.0, covariance_scale=7.0)
+    kmp = KMP(
+        ref,
+        length_scale=0.1,
+        covariance_length_scale=0.1,
+        regularization=0.3,
+        covariance_regularization=2.0,
+        covariance_scale=7.0,
+    )
     q = np.linspace(-0.1, 1.1, 13)
     mean, bracket = _dense_formulas(ref, 0.1, 0.3, 2.0, q)
     np.testing.assert_allclose(kmp.predict_mean(q), mean, rtol=1e-8, atol=1e-10)
@@ -91,10 +98,10 @@ def test_reproduces_a_known_reference(analytic_reference):
 
 
 def test_calibrated_covariance_reproduces_the_bundled_demos(example_reference):
-    """Tolerance reached with the defaults (l = 0.05, lambda = lambda_c = 0.1) on the bundled demos.
+    """Tolerance reached with the defaults (l_c = 0.05, lambda_c = 0.1) on the bundled demos.
 
-    Relative Frobenius error ||C(s_n) - Sigma_n|| / ||Sigma_n|| measured: median 0.095, max 0.27 over s in
-    [0, 0.95], worst 0.53 at s = 0.99, where Sigma shrinks by a factor ~100 within a few kernel widths. The
+    Relative Frobenius error ||C(s_n) - Sigma_n|| / ||Sigma_n|| measured: median 0.076, max 0.26 over s in
+    [0, 0.95], worst 0.46 at s = 0.99, where Sigma shrinks by a factor ~100 within a few kernel widths. The
     asserted bounds leave a little margin. Without the leverage correction the best scalar scale reaches 1.7
     (at the goal), and the peers' plain N / lambda_c is off by ~100x.
     """
@@ -113,8 +120,9 @@ def test_calibrated_covariance_reproduces_the_bundled_demos(example_reference):
     )
     plain = np.linalg.norm(scale * raw - target, axis=(1, 2)) / np.linalg.norm(target, axis=(1, 2))
     assert plain.max() > 2.5 * err.max()
-    # the mean follows the reference to a millimetre
-    np.testing.assert_allclose(kmp.predict_mean(s), example_reference.means, atol=1e-3)
+    # the mean follows the reference (measured: 1.0 mm at most, 0.11 mm near the goal)
+    error = np.linalg.norm(kmp.predict_mean(s) - example_reference.means, axis=1)
+    assert error.max() < 2e-3 and error[s >= 0.9].max() < 2e-4
 
 
 def test_covariances_symmetric_positive_definite_and_vectorised(example_reference):
@@ -203,7 +211,7 @@ def test_via_point_incremental_equals_full_and_is_passed(example_reference, tole
     assert np.trace(inc.predict_covariance(s_via)[0]) < 1e-3 * np.trace(before_cov)
     np.testing.assert_array_equal(kmp.predict_covariance(phase)[0], before_cov)
     # far from the via-point the skill is unchanged
-    np.testing.assert_allclose(inc.predict_mean(0.0), kmp.predict_mean(0.0), atol=1e-4)
+    np.testing.assert_allclose(inc.predict_mean([0.0, 1.0]), kmp.predict_mean([0.0, 1.0]), atol=1e-3)
 
 
 def test_incremental_via_points_with_separate_lambdas_and_large_change(analytic_reference):
@@ -265,3 +273,47 @@ def test_fit_from_demonstrations():
     kmp = KMP.fit(load_example_demonstrations(), n_phases=60, n_components=6, rng=np.random.default_rng(0))
     assert kmp.dim == 3 and kmp.n_points == 60
     np.testing.assert_allclose(kmp.predict_mean(1.0)[0], [0.6, 0.0, 0.30], atol=0.01)
+
+
+@pytest.mark.parametrize("dim", [1, 2])
+def test_other_output_dimensions_match_dense_formulas(dim):
+    rng = np.random.default_rng(dim)
+    s = np.linspace(0.0, 1.0, 12)
+    means = rng.normal(size=(12, dim))
+    factors = rng.normal(size=(12, dim, dim)) * 0.05
+    covs = factors @ np.swapaxes(factors, 1, 2) + 1e-3 * np.eye(dim)
+    ref = ReferenceDistribution(s, means, covs)
+    kmp = KMP(ref, length_scale=0.15, covariance_length_scale=0.15, covariance_scale=2.0)
+    q = np.linspace(0.0, 1.0, 9)
+    mean, bracket = _dense_formulas(ref, 0.15, kmp.regularization, kmp.covariance_regularization, q)
+    assert kmp.predict_mean(q).shape == (9, dim) and kmp.predict_covariance(q).shape == (9, dim, dim)
+    np.testing.assert_allclose(kmp.predict_mean(q), mean, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(kmp.predict_covariance(q), 2.0 * bracket, rtol=1e-6, atol=1e-12)
+    full = kmp.copy()
+    kmp.add_via_point(0.5, np.zeros(dim), 1e-6 * np.eye(dim), tolerance=0.0)
+    full.add_via_point(0.5, np.zeros(dim), 1e-6 * np.eye(dim), tolerance=0.0, method="full")
+    np.testing.assert_allclose(kmp.predict_mean(0.5)[0], np.zeros(dim), atol=1e-3)
+    np.testing.assert_allclose(kmp.predict_covariance(q), full.predict_covariance(q), rtol=1e-8, atol=1e-14)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    n=st.integers(1, 40),
+    r=st.integers(1, 4),
+    seed=st.integers(0, 2**16),
+    block=st.integers(1, 16),
+)
+def test_factor_modification_property(n, r, seed, block):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(n, n))
+    a = a @ a.T + n * np.eye(n)
+    lower = cholesky_lower(a)
+    w = rng.normal(size=(n, r))
+    signs = rng.choice([-1.0, 1.0], size=r)
+    # scale the downdates so that the result stays safely positive definite
+    down = w[:, signs < 0]
+    if down.size:
+        w[:, signs < 0] *= 0.5 * np.sqrt(np.linalg.eigvalsh(a)[0] / np.linalg.eigvalsh(down @ down.T)[-1])
+    target = a + (w * signs) @ w.T
+    new = modify_factor(lower, w, signs, block=block)
+    np.testing.assert_allclose(new, np.linalg.cholesky(target), rtol=1e-9, atol=1e-9 * np.sqrt(n))

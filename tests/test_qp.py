@@ -136,7 +136,15 @@ def cylinder():
 
 
 def test_polytope_rows_are_the_cylinders_rows_normalised(cylinder) -> None:
-    rows = CylinderRows("polytope", n_sides=8, gain=50.0, recovery_speed=10.0, end_cap=False, start_cap=False)
+    rows = CylinderRows(
+        "polytope",
+        n_sides=8,
+        gain=50.0,
+        recovery_speed=10.0,
+        end_cap=False,
+        start_cap=False,
+        tangent_step=None,
+    )
     rng = np.random.default_rng(0)
     for index in (20, 100, 170):
         point = cylinder.centers[index] + 0.01 * rng.normal(size=3)
@@ -150,7 +158,7 @@ def test_polytope_rows_are_the_cylinders_rows_normalised(cylinder) -> None:
 
 def test_polytope_is_inside_the_section_ellipse_and_touches_it(cylinder) -> None:
     """Points on the polytope's boundary (in the section plane) have level in [cos(pi/n), 1]."""
-    rows = CylinderRows("polytope", n_sides=8, gain=1.0, end_cap=False, start_cap=False)
+    rows = CylinderRows("polytope", n_sides=8, gain=1.0, end_cap=False, start_cap=False, tangent_step=None)
     index = 80
     center = cylinder.centers[index]
     query = cylinder.locate(center)
@@ -213,3 +221,59 @@ def test_caps_activate_near_the_ends(cylinder) -> None:
         rows.compute(cylinder, cylinder.locate(point), point)
         assert (rows.upper[1] < PAD_UPPER) == expect_end
         assert (rows.upper[2] < PAD_UPPER) == expect_start
+
+
+def _barrier_value(cylinder, point, hint) -> float:
+    query = cylinder.locate(point, hint)
+    return cylinder.chi**2 * (1.0 - query.level**2)
+
+
+@pytest.mark.parametrize("index", [30, 90, 150])
+def test_barrier_row_matches_finite_difference_gradient_of_h(cylinder, index) -> None:
+    """With the moving-section correction the row is the gradient of h(p) = chi^2 (1 - level(p)^2)."""
+    rows = CylinderRows("barrier", gain=1.0, recovery_speed=1e3, end_cap=False, start_cap=False)
+    point = _offset(cylinder, index, 0.7, 0.4)
+    query = cylinder.locate(point)
+    rows.compute(cylinder, query, point)
+    h0 = _barrier_value(cylinder, point, query.phase)
+    eps = 1e-5
+    gradient = np.array(
+        [
+            (
+                _barrier_value(cylinder, point + eps * e, query.phase)
+                - _barrier_value(cylinder, point - eps * e, query.phase)
+            )
+            / (2 * eps)
+            for e in np.eye(3)
+        ]
+    )
+    unit = -gradient / np.linalg.norm(gradient)
+    np.testing.assert_allclose(rows.directions[0], unit, atol=5e-3)
+    assert rows.upper[0] == pytest.approx(h0 / np.linalg.norm(gradient), rel=5e-3)
+    assert abs(gradient @ query.tangent) > 1e-3 * np.linalg.norm(gradient)  # the tangential part matters here
+
+
+@pytest.mark.parametrize("index", [30, 90, 150])
+def test_polytope_rows_follow_the_section_along_the_tangent(cylinder, index) -> None:
+    """Row k linearises f_k(p) = a_k . p - b_k of p's own section, so f_k changes by |a_k| D_k . step."""
+    rows = CylinderRows("polytope", n_sides=8, gain=1.0, recovery_speed=1e3, end_cap=False, start_cap=False)
+    point = _offset(cylinder, index, 0.5, 1.0)
+    query = cylinder.locate(point)
+    rows.compute(cylinder, query, point)
+    a, b = cylinder.polytope_rows(query, 8)
+    f_here = a @ point - b
+    step = 1e-4 * query.tangent
+    ahead = point + step
+    a2, b2 = cylinder.polytope_rows(cylinder.locate(ahead, query.phase), 8)
+    f_ahead = a2 @ ahead - b2
+    predicted = np.linalg.norm(a, axis=1) * (rows.directions @ step)
+    np.testing.assert_allclose(
+        f_ahead - f_here, predicted, atol=0.05 * np.abs(predicted).max() + 1e-9
+    )  # forward difference over 0.2 mm
+    assert np.abs(predicted).max() > 1e-6  # the section does change along the tangent here
+
+
+def _offset(cylinder, index: int, level: float, angle: float) -> np.ndarray:
+    query = cylinder.locate(cylinder.centers[index])
+    whitened = level * cylinder.chi * np.array([np.cos(angle), np.sin(angle)])
+    return cylinder.centers[index] + query.basis @ np.linalg.solve(query.whitening, whitened)

@@ -42,7 +42,10 @@ class ControllerConfig:
     dt: control period (s). row_mode: "polytope" (inscribed n-gon, ``n_sides`` rows) or "barrier" (one row).
     row_gain: rate (1/s) at which the distance to the wall may close (<= 1/dt). recovery_speed: m/s back
     inside when outside. end_cap / end_cap_phase, start_cap / start_cap_phase, cap_margin (m): the cap
-    planes of the span (see ``constraints.cylinder_rows``).
+    planes of the span (see ``constraints.cylinder_rows``). tangent_step (m or None): forward-difference step
+    for the rows' dependence on the moving section (one extra cylinder query per tick; None disables).
+    wall_margin (level units in [0, 1)): the rows keep the level below 1 - wall_margin.
+    slope_reuse_distance (m): reuse the tangential slope while p stays this close to its probe (0: never).
     linear_weight, angular_weight: task weights. damping, singular_damping, manipulability_threshold (m^3):
     regularisation rho. posture_weight, posture_gain (1/s): pull toward q_home. slack_weight,
     slack_linear_weight, slack_max (m/s): slack penalty and bound. joint_margin (rad), joint_gain (1/s):
@@ -59,6 +62,9 @@ class ControllerConfig:
     start_cap: bool = True
     start_cap_phase: float = 0.1
     cap_margin: float = 0.002
+    tangent_step: float | None = 0.0002
+    wall_margin: float = 0.0
+    slope_reuse_distance: float = 0.0
     linear_weight: float = 1.0
     angular_weight: float = 0.1
     damping: float = 1e-5
@@ -121,6 +127,15 @@ class ControllerConfig:
             )
         if self.damping + self.posture_weight <= 0.0:
             raise InvalidParameterError("damping + posture_weight must be > 0 so the QP is strictly convex")
+        if self.tangent_step is not None and not (math.isfinite(self.tangent_step) and self.tangent_step > 0):
+            raise InvalidParameterError(
+                f"ControllerConfig.tangent_step must be > 0 m or None, got {self.tangent_step}"
+            )
+        positive("slope_reuse_distance", allow_zero=True)
+        if not (math.isfinite(self.wall_margin) and 0.0 <= self.wall_margin < 1.0):
+            raise InvalidParameterError(
+                f"ControllerConfig.wall_margin must be in [0, 1), got {self.wall_margin}"
+            )
         if not (math.isfinite(self.cap_margin) and self.cap_margin >= 0.0):
             raise InvalidParameterError(f"ControllerConfig.cap_margin must be >= 0 m, got {self.cap_margin}")
         if not 0.0 <= self.start_cap_phase <= 1.0:
@@ -168,11 +183,13 @@ class SharedController:
             start_cap=cfg.start_cap,
             start_cap_phase=cfg.start_cap_phase,
             cap_margin=cfg.cap_margin,
+            tangent_step=cfg.tangent_step,
+            wall_margin=cfg.wall_margin,
+            slope_reuse_distance=cfg.slope_reuse_distance,
         )
         self.qp = TickQP(nv + 1, self.rows.n_rows, cfg.qp)
         self.rows.upper = self.qp.u  # the rows write their bounds straight into the QP
         self.q_home = np.array(robot.q_home, dtype=np.float64).reshape(nv)
-        self._v_max = np.asarray(robot.v_max, dtype=np.float64).reshape(nv)
         # preallocated buffers
         self._weights_with_rotation = np.full((6, 1), cfg.linear_weight)
         self._weights_with_rotation[3:] = cfg.angular_weight
@@ -220,6 +237,7 @@ class SharedController:
                 )
         self.cylinder = cylinder
         self.section_velocity = section_velocity
+        self.rows.forget()
 
     def set_mapping(self, mapping: LinearVelocityMapping | AngularVelocityMapping) -> None:
         """Swap the input mapping (e.g. on an SCT state change)."""
@@ -229,6 +247,7 @@ class SharedController:
         """Forget the phase hint, held orientation and last command."""
         self.phase_hint = None
         self.last_query = None
+        self.rows.forget()
         self.mapping.reset()
 
     def tick_problem(self) -> Any:

@@ -81,7 +81,7 @@ def _validated_arrays(
     return t, p
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Demonstration:
     """One demonstration: ``times`` (T,) s strictly increasing, T >= 2; ``positions`` (T, 3) m, finite."""
 

@@ -2,13 +2,25 @@
 
 Notation (D output dimensions, N reference points, Q query phases):
 
-- kernel: squared exponential k(s, s') = exp(-(s - s')^2 / (2 l^2)), l = ``length_scale`` (phase units);
+- kernel: squared exponential k(s, s') = exp(-(s - s')^2 / (2 l^2)) (phase units): l = ``length_scale`` for
+  the mean and the corrections, l_c = ``covariance_length_scale`` for the covariance (see below);
   entries below ``KERNEL_THRESHOLD`` = 1e-16 are set to zero (subnormals slow the Cholesky factorisation down
   several times and change nothing measurable);
 - K = [k(s_i, s_j)] kron I_D (ND, ND), Sigma = blockdiag(Sigma_n), mu = [mu_1; ...; mu_N] (ND,);
   state ordering: entry n * D + d is dimension d of reference point n;
 - mean (eq. 1):  m(s*) = k* (K + lambda Sigma)^-1 mu, with k* = [k(s*, s_1) ... k(s*, s_N)] kron I_D;
-- covariance:    C(s*) = c (k(s*, s*) I_D - k* (K + lambda_c Sigma)^-1 k*^T), c = ``covariance_scale``.
+- covariance:    C(s*) = c (k(s*, s*) I_D - k* (K + lambda_c Sigma)^-1 k*^T), c = ``covariance_scale``,
+  with the kernel of width l_c in k*, K.
+
+Two kernel widths. The original KMP uses one kernel; here the covariance may use its own width, as it already
+uses its own lambda_c. The covariance must follow Sigma_n closely (the cylinder is built from it: narrow at
+the grasp), which wants l_c near a few reference spacings. The correction term of eq. (2) is the posterior
+cross-covariance with the mean's lambda: with dense, precise references it is only about as wide as the
+kernel, so a wider l gives broader, smoother deformations (measured on the bundled demos, full width at half
+maximum in phase 0.040 at l = 0.05, 0.055 at l = 0.07, 0.077 at l = 0.1). Default l = 0.07: the mean stays
+within 1 mm of the GMR mean (0.1 mm near the goal); with l = 0.1 the cylinder's plane search jumped near the
+slow start of one seeded demo set (tests/test_cylinder_integration.py), with 0.07 it does not. Set
+``covariance_length_scale=length_scale`` for the classic single-kernel KMP.
 
 Covariance scale. The bracket R(s) is the posterior covariance of a kernel regression whose observation noise
 is lambda_c Sigma_n. When lambda_c Sigma is small next to K it is roughly lambda_c Sigma(s) times a leverage
@@ -36,7 +48,16 @@ applied at phase s_hat_c,
 alpha is set from ``correction_speed`` (m/s): alpha = correction_speed / max_s ||P(s, s)||_2 (spectral norm,
 maximum over 201 phases in [0, 1], computed once at construction), so a unit command held for 1 s moves the
 mean by ``correction_speed`` metres at the phase where the demonstrations vary the most (along its main axis
-of variation), and proportionally less where they agree. C(s) is unchanged by corrections.
+of variation), and proportionally less where they agree. C(s) is unchanged by corrections. On the bundled
+demos that maximum is at s = 0 (the start points vary most, and ||P(s, s)|| also carries the end-of-range
+leverage factor), so a unit command moves the mean at 0.25 x correction_speed at s = 0.1, 0.09 x at
+s = 0.5 and 0.003 x at the goal. Starting a correction is one solve with D right-hand sides on the cached
+factor; each command then costs O(N D^2) (the correction's contribution is folded into the mean's weights).
+
+Via-points. ``add_via_point`` replaces the nearest reference point (within a tolerance) or appends one.
+"full" refactorises; "incremental" updates the cached factor in O((ND)^2): see
+:func:`sctqp.learning.cholesky.modify_factor` (replacement: rank <= D update/downdate of the Sigma_n block)
+and :func:`sctqp.learning.cholesky.border_factor` (append).
 """
 
 from __future__ import annotations
@@ -59,10 +80,11 @@ KERNEL_THRESHOLD = 1e-16
 
 #: Default hyper-parameters, chosen so that the calibrated covariance reproduces the bundled demos' GMR
 #: covariances (see tests/test_kmp.py for the tolerance reached).
-DEFAULT_LENGTH_SCALE = 0.05
+DEFAULT_LENGTH_SCALE = 0.07
+DEFAULT_COVARIANCE_LENGTH_SCALE = 0.05
 DEFAULT_REGULARIZATION = 0.1
 DEFAULT_COVARIANCE_REGULARIZATION = 0.1
-DEFAULT_CORRECTION_SPEED = 0.05  # m/s
+DEFAULT_CORRECTION_SPEED = 0.1  # m/s
 
 _NORMALISATION_GRID = 201
 
@@ -93,10 +115,11 @@ def _positive(value: float, name: str) -> float:
 class KMP:
     """KMP with a scalar phase input and D-dimensional output; via-points and null-space corrections.
 
-    Parameters: ``length_scale`` l of the squared-exponential kernel (phase units), ``regularization`` lambda
-    (mean), ``covariance_regularization`` lambda_c, ``covariance_scale`` c or "calibrated",
-    ``correction_speed`` (m/s, see the module docstring). Cost: one Cholesky factorisation of an (ND, ND)
-    matrix (two when lambda != lambda_c) at construction.
+    Parameters: ``length_scale`` l of the squared-exponential kernel of the mean and the corrections and
+    ``covariance_length_scale`` l_c of the covariance (phase units), ``regularization`` lambda (mean),
+    ``covariance_regularization`` lambda_c, ``covariance_scale`` c or "calibrated", ``correction_speed`` (m/s,
+    see the module docstring). Cost: one Cholesky factorisation of an (ND, ND) matrix (two unless lambda =
+    lambda_c and l = l_c) at construction.
     """
 
     def __init__(
@@ -104,6 +127,7 @@ class KMP:
         reference: ReferenceDistribution,
         *,
         length_scale: float = DEFAULT_LENGTH_SCALE,
+        covariance_length_scale: float = DEFAULT_COVARIANCE_LENGTH_SCALE,
         regularization: float = DEFAULT_REGULARIZATION,
         covariance_regularization: float = DEFAULT_COVARIANCE_REGULARIZATION,
         covariance_scale: float | Literal["calibrated"] = "calibrated",
@@ -117,7 +141,11 @@ class KMP:
         self.regularization = _positive(regularization, "regularization")
         self.covariance_regularization = _positive(covariance_regularization, "covariance_regularization")
         self.correction_speed = _positive(correction_speed, "correction_speed")
-        self._inv_two_l2 = 1.0 / (2.0 * self.length_scale**2)
+        self.covariance_length_scale = _positive(covariance_length_scale, "covariance_length_scale")
+        self._shared_factor = (
+            self.covariance_regularization == self.regularization
+            and self.covariance_length_scale == self.length_scale
+        )
         self.original_reference = reference
         self.reference = reference
         self.dim = reference.dim
@@ -130,11 +158,13 @@ class KMP:
                 )
             traces = np.trace(reference.covariances, axis1=1, axis2=2) / self.dim
             self._leverage_noise = self.covariance_regularization * float(np.exp(np.mean(np.log(traces))))
-            k1 = self.kernel(reference.phases, reference.phases)
+            k1 = self.covariance_kernel(reference.phases, reference.phases)
             self._factor_leverage: np.ndarray | None = cholesky_lower(
                 k1 + self._leverage_noise * np.eye(reference.n_points)
             )
-            raw = self._raw_covariance(reference.phases, self._factor_cov)
+            raw = self._raw_covariance(
+                reference.phases, self._factor_cov, self.covariance_length_scale, self._cov_rows
+            )
             raw /= self._leverage(reference.phases)[:, None, None]
             target = reference.covariances
             weight = 1.0 / np.einsum("nde,nde->n", target, target)
@@ -146,9 +176,12 @@ class KMP:
             self._factor_leverage = None
         # correction gain: alpha = correction_speed / max_s ||P(s, s)||_2
         grid = np.linspace(0.0, 1.0, _NORMALISATION_GRID)
-        p_diag = self._raw_covariance(grid, self._factor_mean)
+        p_diag = self._raw_covariance(
+            grid, self._factor_mean, self.length_scale, self._point_major(self.n_points)
+        )
         self.projector_norm_max = float(np.linalg.eigvalsh(p_diag)[:, -1].max())
         self.correction_gain = self.correction_speed / self.projector_norm_max
+        self._covariance_cache: tuple[bytes, np.ndarray] | None = None
         self._corrections: list[_Correction] = []
         self._active: int | None = None
         self._effective_weights = self._weights.copy()
@@ -170,32 +203,62 @@ class KMP:
         reference = fit_reference_distribution(demos, n_phases=n_phases, n_components=n_components, rng=rng)
         return cls(reference, **kmp_kwargs)  # type: ignore[arg-type]
 
-    def kernel(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
-        """Kernel matrix (len(a), len(b)) with entries below 1e-16 set to zero."""
+    def kernel(self, a: ArrayLike, b: ArrayLike, length_scale: float | None = None) -> np.ndarray:
+        """Kernel matrix (len(a), len(b)), width ``length_scale`` (default l), entries < 1e-16 set to 0."""
         a = np.asarray(a, dtype=np.float64).reshape(-1)
         b = np.asarray(b, dtype=np.float64).reshape(-1)
+        scale = self.length_scale if length_scale is None else length_scale
         diff = a[:, None] - b[None, :]
-        out = np.exp(-self._inv_two_l2 * diff * diff)
+        out = np.exp((-0.5 / (scale * scale)) * diff * diff)
         out[out < KERNEL_THRESHOLD] = 0.0
         return out
 
-    def _system_matrix(self, lam: float) -> np.ndarray:
-        """K + lam Sigma (ND, ND) for the current reference."""
+    def covariance_kernel(self, a: ArrayLike, b: ArrayLike) -> np.ndarray:
+        """Kernel matrix of the covariance (width l_c)."""
+        return self.kernel(a, b, self.covariance_length_scale)
+
+    def _point_major(self, n: int) -> np.ndarray:
+        """Row map (n, D): row of (point i, dimension d) is i * D + d (the mean's ordering)."""
+        return np.arange(n * self.dim).reshape(n, self.dim)
+
+    def _dimension_major(self, n: int) -> np.ndarray:
+        """Row map (n, D): row of (point i, dimension d) is d * n + i (the covariance factor's ordering).
+
+        With this ordering the right-hand side of dimension d is zero above row d * n, so the triangular solve
+        of the covariance skips those rows: about (1 + 4 + 9) / 27 of the work for D = 3. Appended via-points
+        take the next D rows.
+        """
+        return np.arange(n * self.dim).reshape(self.dim, n).T.copy()
+
+    def _system_matrix(self, lam: float, length_scale: float, rows: np.ndarray) -> np.ndarray:
+        """K + lam Sigma (ND, ND) for the current reference, kernel width ``length_scale``, rows ordered."""
         n, d = self.reference.n_points, self.dim
-        k = self.kernel(self.reference.phases, self.reference.phases)
+        k = self.kernel(self.reference.phases, self.reference.phases, length_scale)
         a = np.zeros((n, d, n, d))
         for i in range(d):
             a[:, i, :, i] = k
         idx = np.arange(n)
         a[idx, :, idx, :] += lam * self.reference.covariances
-        return a.reshape(n * d, n * d)
+        flat = rows.reshape(-1)
+        out = np.empty((n * d, n * d))
+        out[flat[:, None], flat[None, :]] = a.reshape(n * d, n * d)
+        return out
 
     def _refactorise(self) -> None:
-        self._factor_mean = cholesky_lower(self._system_matrix(self.regularization))
-        if self.covariance_regularization == self.regularization:
+        n = self.reference.n_points
+        self._factor_mean = cholesky_lower(
+            self._system_matrix(self.regularization, self.length_scale, self._point_major(n))
+        )
+        if self._shared_factor:
             self._factor_cov = self._factor_mean
+            self._cov_rows = self._point_major(n)
         else:
-            self._factor_cov = cholesky_lower(self._system_matrix(self.covariance_regularization))
+            self._cov_rows = self._dimension_major(n)
+            self._factor_cov = cholesky_lower(
+                self._system_matrix(
+                    self.covariance_regularization, self.covariance_length_scale, self._cov_rows
+                )
+            )
         self._update_weights()
 
     def _update_weights(self) -> None:
@@ -212,23 +275,41 @@ class KMP:
             out[:, i, :, i] = kt
         return out.reshape(n * d, q * d)
 
-    def _raw_covariance(self, phases: np.ndarray, factor: np.ndarray) -> np.ndarray:
-        """k(s,s) I - k* (L L^T)^-1 k*^T for each phase, (Q, D, D); one triangular solve for all phases."""
-        kq = self.kernel(phases, self.reference.phases)
+    def _raw_covariance(
+        self, phases: np.ndarray, factor: np.ndarray, length_scale: float, rows: np.ndarray
+    ) -> np.ndarray:
+        """k(s,s) I - k* (L L^T)^-1 k*^T for each phase, (Q, D, D), with the factor's row map (N, D).
+
+        One triangular solve for all phases (per output dimension when the rows are dimension-major, each
+        starting at the first row where that dimension's right-hand side is non-zero).
+        """
+        kq = self.kernel(phases, self.reference.phases, length_scale)
         q = kq.shape[0]
         d = self.dim
-        solved = scipy.linalg.solve_triangular(
-            factor, self._kstar_transposed(kq), lower=True, check_finite=False
-        )
-        v = solved.reshape(-1, q, d)  # (ND, Q, D)
-        gram = np.einsum("rqd,rqe->qde", v, v)  # (Q, D, D)
+        m = factor.shape[0]
+        starts = rows.min(axis=0)  # (D,) first row of each dimension
+        if np.all(starts < d):  # point-major: one solve with every right-hand side
+            v = scipy.linalg.solve_triangular(
+                factor, self._kstar_transposed(kq), lower=True, check_finite=False
+            ).reshape(m, q, d)
+        else:
+            v = np.zeros((m, q, d))
+            kt = kq.T
+            for e in range(d):
+                lo = int(starts[e])
+                rhs = np.zeros((m - lo, q))
+                rhs[rows[:, e] - lo] = kt
+                v[lo:, :, e] = scipy.linalg.solve_triangular(
+                    factor[lo:, lo:], rhs, lower=True, check_finite=False
+                )
+        gram = np.matmul(v.transpose(1, 2, 0), v.transpose(1, 0, 2))  # (Q, D, D); faster than einsum here
         out = self._eye[None] - gram  # k(s, s) = 1
         return 0.5 * (out + out.transpose(0, 2, 1))
 
     def _leverage(self, phases: np.ndarray) -> np.ndarray:
         """r0(s) (Q,) of the calibrated covariance (see the module docstring)."""
         assert self._factor_leverage is not None
-        kq = self.kernel(phases, self.reference.phases)
+        kq = self.covariance_kernel(phases, self.reference.phases)
         v = scipy.linalg.solve_triangular(self._factor_leverage, kq.T, lower=True, check_finite=False)
         return 1.0 - np.einsum("nq,nq->q", v, v)
 
@@ -263,12 +344,23 @@ class KMP:
         return out
 
     def predict_covariance(self, phases: ArrayLike) -> np.ndarray:
-        """Covariance (Q, D, D) at phases (Q,), symmetric; unchanged by corrections."""
+        """Covariance (Q, D, D) at phases (Q,), symmetric; unchanged by corrections.
+
+        The last result is cached (keyed by the phases' bytes, cleared by via-points), so rebuilding a
+        cylinder on the same grid during a correction costs a copy, not a triangular solve.
+        """
         s = _finite_phases(phases)
-        raw = self._raw_covariance(s, self._factor_cov)
+        key = s.tobytes()
+        cached = self._covariance_cache
+        if cached is not None and cached[0] == key:
+            return cached[1].copy()
+        raw = self._raw_covariance(s, self._factor_cov, self.covariance_length_scale, self._cov_rows)
         if self._factor_leverage is None:
-            return self.covariance_scale * raw
-        return raw * (self.covariance_scale / self._leverage(s))[:, None, None]
+            out = self.covariance_scale * raw
+        else:
+            out = raw * (self.covariance_scale / self._leverage(s))[:, None, None]
+        self._covariance_cache = (key, out)
+        return out.copy()
 
     def predict(self, phases: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Mean (Q, D) and covariance (Q, D, D) at phases (Q,)."""
@@ -347,33 +439,53 @@ class KMP:
             self.reference = new_ref
             self._refactorise()
             if self._factor_leverage is not None:
-                k1 = self.kernel(new_ref.phases, new_ref.phases)
+                k1 = self.covariance_kernel(new_ref.phases, new_ref.phases)
                 self._factor_leverage = cholesky_lower(k1 + self._leverage_noise * np.eye(new_ref.n_points))
         else:
+            mean_rows = self._point_major(old.n_points)
+            kinds = [("mean", self.regularization, self.length_scale, self._factor_mean, mean_rows)]
+            if not self._shared_factor:
+                kinds.append(
+                    (
+                        "cov",
+                        self.covariance_regularization,
+                        self.covariance_length_scale,
+                        self._factor_cov,
+                        self._cov_rows,
+                    )
+                )
             factors = {}
-            for lam in {self.regularization, self.covariance_regularization}:
-                factor = self._factor_mean if lam == self.regularization else self._factor_cov
+            for kind, lam, scale, factor, rows in kinds:
                 if replace:
                     change = lam * (new_ref.covariances[nearest] - old.covariances[nearest])
                     eigval, eigvec = np.linalg.eigh(0.5 * (change + change.T))
                     keep = np.abs(eigval) > 1e-15 * max(1.0, float(np.abs(eigval).max()))
                     vectors = np.zeros((factor.shape[0], int(keep.sum())))
-                    vectors[nearest * d : (nearest + 1) * d] = eigvec[:, keep] * np.sqrt(np.abs(eigval[keep]))
-                    factors[lam] = modify_factor(factor, vectors, np.sign(eigval[keep]))
+                    vectors[rows[nearest]] = eigvec[:, keep] * np.sqrt(np.abs(eigval[keep]))
+                    factors[kind] = modify_factor(factor, vectors, np.sign(eigval[keep]))
                 else:
-                    k_new = self.kernel(old.phases, [s_bar])[:, 0]
-                    border = self._kstar_transposed(k_new[None, :])  # (ND, D)
-                    corner = float(self.kernel([s_bar], [s_bar])[0, 0]) * self._eye + lam * cov_bar
-                    factors[lam] = border_factor(factor, border, corner)
+                    k_new = self.kernel(old.phases, [s_bar], scale)[:, 0]
+                    border = np.zeros((factor.shape[0], d))
+                    for e in range(d):
+                        border[rows[:, e], e] = k_new
+                    corner = self._eye + lam * cov_bar  # k(s, s) = 1
+                    factors[kind] = border_factor(factor, border, corner)
+            if not replace:
+                size = old.n_points * d
+                if self._shared_factor:
+                    self._cov_rows = self._point_major(old.n_points + 1)
+                else:
+                    self._cov_rows = np.vstack([self._cov_rows, size + np.arange(d)[None, :]])
             if not replace and self._factor_leverage is not None:
-                k_new = self.kernel(old.phases, [s_bar])
+                k_new = self.covariance_kernel(old.phases, [s_bar])
                 self._factor_leverage = border_factor(
                     self._factor_leverage, k_new, np.array([[1.0 + self._leverage_noise]])
                 )
             self.reference = new_ref
-            self._factor_mean = factors[self.regularization]
-            self._factor_cov = factors[self.covariance_regularization]
+            self._factor_mean = factors["mean"]
+            self._factor_cov = factors["mean"] if self._shared_factor else factors["cov"]
             self._update_weights()
+        self._covariance_cache = None
         for correction in self._corrections:
             correction.solved = self._solve_correction(correction.phase)
         self._rebuild_effective_weights()

@@ -120,10 +120,16 @@ def fit_gmm(
     n_components: int | None = None,
     rng: np.random.Generator,
     n_samples: int = 100,
-    max_components: int = 15,
+    max_components: int = 10,
     reg_covar: float = DEFAULT_REG_COVAR,
 ) -> GaussianMixtureRegression:
-    """GMM (full covariances) on (s, x) of the demos resampled to ``n_samples`` phases; K by BIC when None."""
+    """GMM (full covariances) on (s, x) of the demos resampled to ``n_samples`` phases; K by BIC when None.
+
+    BIC is evaluated for K = 1 .. ``max_components``. On densely resampled demonstrations it usually keeps
+    improving up to the cap (samples along one demonstration are strongly correlated, so BIC overcounts the
+    data), so the cap matters: 10 keeps the GMR mean free of blending wiggles on the bundled demos, while 15
+    narrowed the goal covariance towards the sample spread but made the mean wiggle near the slow start.
+    """
     from sklearn.mixture import GaussianMixture
 
     demos.require_spread(2)

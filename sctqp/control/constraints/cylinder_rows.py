@@ -24,6 +24,21 @@ t(1) . p <= t(1) . m(1) - cap_margin once the phase is past ``end_cap_phase`` or
 and the start cap -t(0) . p <= -t(0) . m(0) - cap_margin before ``start_cap_phase`` (``cap_margin`` m keeps
 the end effector, including tracking overshoot, inside the span).
 
+Moving sections. The section of p changes as p moves along the tangent, and in a curved or narrowing cylinder
+that changes the level too; with ``tangent_step`` (m) set, a second locate at p + tangent_step t gives the
+rows' tangential slope by a forward difference, so the rows bound the level as a function of p (first order)
+rather than with the section held fixed. Without it, motion along the tangent is unconstrained by the section
+rows and the level can creep past 1 where the cylinder curves or narrows (measured: up to 1.3 in a 20 s run
+on a learned cylinder with a user pushing outward and forward). The probe is discarded when its phase jumps
+by more than 0.01: that happens where the sections are wider than the directrix's bend radius, so that the
+cylinder folds onto itself and the level is not a smooth function of p (no linearisation is then reliable).
+The slope may be reused while p stays within ``slope_reuse_distance`` (m) of where it was probed (the probe
+costs a second cylinder query, about 10 us a tick). Default 0: probe every tick. 0.5 mm saved about 8 us a
+tick but let the level reach 1.028 in a fold of a learned cylinder, where the slope changes quickly.
+
+``wall_margin`` (level units, default 0) pulls the wall in to level 1 - wall_margin, a buffer for tracking
+errors of the real (or simulated) arm.
+
 Inactive rows are padded (G = 0, r = PAD_UPPER) so the row count is fixed at construction.
 """
 
@@ -65,6 +80,9 @@ class CylinderRows:
         start_cap: bool = True,
         start_cap_phase: float = 0.1,
         cap_margin: float = 0.002,
+        tangent_step: float | None = 0.0002,
+        wall_margin: float = 0.0,
+        slope_reuse_distance: float = 0.0,
     ) -> None:
         try:
             self.mode = RowMode(mode)
@@ -92,6 +110,19 @@ class CylinderRows:
         self.start_cap = bool(start_cap)
         self.start_cap_phase = float(start_cap_phase)
         self.cap_margin = float(cap_margin)
+        if tangent_step is not None and not (math.isfinite(tangent_step) and tangent_step > 0.0):
+            raise InvalidParameterError(f"tangent_step must be > 0 (m) or None, got {tangent_step}")
+        self.tangent_step = None if tangent_step is None else float(tangent_step)
+        self.max_phase_jump = 0.01  # per tangent_step: more means the probe crossed a fold of the cylinder
+        if not (math.isfinite(slope_reuse_distance) and slope_reuse_distance >= 0.0):
+            raise InvalidParameterError(f"slope_reuse_distance must be >= 0 (m), got {slope_reuse_distance}")
+        self.reuse_distance_sq = float(slope_reuse_distance) ** 2
+        self._slope_cache: tuple[float, float, float, tuple[float, float]] | None = None
+        self._slope_cylinder: Any = None
+        if not (math.isfinite(wall_margin) and 0.0 <= wall_margin < 1.0):
+            raise InvalidParameterError(f"wall_margin must be in [0, 1) (level units), got {wall_margin}")
+        self.wall_margin = float(wall_margin)
+        self._wall_scale = 1.0 - self.wall_margin
         n_main = self.n_sides if self.mode is RowMode.POLYTOPE else 1
         self.n_main = n_main
         self.n_rows = n_main + (1 if self.end_cap else 0) + (1 if self.start_cap else 0)
@@ -106,6 +137,10 @@ class CylinderRows:
         self._polygon_normals = np.ascontiguousarray(np.stack([np.cos(angles), np.sin(angles)], axis=1))
         self._cos_half_angle = math.cos(math.pi / self.n_sides)
         self._scaled_normals = self.gain * self._polygon_normals
+        self._dz = np.zeros(2)
+        self._tmp_column = self._tmp.reshape(-1, 1)
+        self._outer = np.zeros((self.n_sides, 3))
+        self._probe = np.zeros(3)
 
     def pad(self) -> None:
         """Make every row inactive."""
@@ -142,17 +177,37 @@ class CylinderRows:
             np.matmul(query.whitening, query.local, out=self._whitened)
             up = self.upper[: self.n_sides]
             np.matmul(self._scaled_normals, self._whitened, out=self._tmp)  # gain a_k . z
-            np.subtract(gain * cylinder.chi * self._cos_half_angle, self._tmp, out=up)
+            np.subtract(gain * cylinder.chi * self._wall_scale * self._cos_half_angle, self._tmp, out=up)
             up *= inv_norms
             np.maximum(up, -v_rec, out=up)
+            if self.tangent_step is not None:
+                dz = self._tangent_derivative(cylinder, query, px, py, pz)
+                if dz is not None:
+                    # the section moves with p along the tangent: row k's tangential slope a_k . dz/dt / |A_k|
+                    self._dz[0] = dz[0]
+                    self._dz[1] = dz[1]
+                    np.matmul(self._polygon_normals, self._dz, out=self._tmp)
+                    self._tmp *= inv_norms
+                    np.multiply(self._tmp_column, query.tangent, out=self._outer)
+                    d += self._outer
             if section_velocity is not None:
                 np.dot(d, section_velocity, out=self._tmp)
                 up += self._tmp
         else:
             grad, h = cylinder.barrier_row(query)
-            gx = float(grad[0])
-            gy = float(grad[1])
-            gz = float(grad[2])
+            gx, gy, gz = grad.tolist()
+            if self._wall_scale != 1.0:  # h for the wall pulled in to level 1 - wall_margin
+                h = float(h) - cylinder.chi**2 * (1.0 - self._wall_scale**2)
+            if self.tangent_step is not None:
+                dz = self._tangent_derivative(cylinder, query, px, py, pz)
+                if dz is not None:
+                    # d h / d t = -2 z . dz/dt (the section moves with p along the tangent)
+                    z1, z2 = self._whitened_of(query)
+                    slope = -2.0 * (z1 * dz[0] + z2 * dz[1])
+                    tx, ty, tz = query.tangent.tolist()
+                    gx += slope * tx
+                    gy += slope * ty
+                    gz += slope * tz
             gnorm = math.sqrt(gx * gx + gy * gy + gz * gz)
             d = self.directions
             if gnorm < 1e-12 or not math.isfinite(gnorm):
@@ -179,6 +234,53 @@ class CylinderRows:
         if self.start_cap:
             active = query.region == "before_start" or query.phase <= self.start_cap_phase
             self._cap_row(k, active, cylinder.start_cap_row, query, px, py, pz, section_velocity)
+
+    @staticmethod
+    def _whitened_of(query: Any) -> tuple[float, float]:
+        (w00, w01), (w10, w11) = query.whitening.tolist()
+        y0, y1 = query.local.tolist()
+        return w00 * y0 + w01 * y1, w10 * y0 + w11 * y1
+
+    def _tangent_derivative(
+        self, cylinder: Any, query: Any, px: float, py: float, pz: float
+    ) -> tuple[float, float] | None:
+        """d z / d t (2,): whitened section coordinates' change per metre along the tangent, by a forward
+        difference over ``tangent_step`` (one extra locate); None at the ends of the span."""
+        if query.region != "inside_span":
+            return None
+        cache = self._slope_cache
+        if cache is not None and cylinder is self._slope_cylinder:
+            cx, cy, cz, slope = cache
+            dx, dy, dz = px - cx, py - cy, pz - cz
+            if dx * dx + dy * dy + dz * dz < self.reuse_distance_sq:
+                return slope
+        self._slope_cache = None
+        self._slope_cylinder = cylinder
+        step = self.tangent_step
+        tx, ty, tz = query.tangent.tolist()
+        probe = self._probe
+        probe[0] = px + step * tx
+        probe[1] = py + step * ty
+        probe[2] = pz + step * tz
+        ahead = cylinder.locate(probe, query.phase)
+        if ahead.region != "inside_span" or abs(ahead.phase - query.phase) > self.max_phase_jump:
+            return (
+                None  # the end of the span, or a fold of the cylinder (sections wider than the bend radius)
+            )
+        a0, a1 = self._whitened_of(ahead)
+        b0, b1 = self._whitened_of(query)
+        inv = 1.0 / step
+        d0 = (a0 - b0) * inv
+        d1 = (a1 - b1) * inv
+        if not (math.isfinite(d0) and math.isfinite(d1)):
+            return None
+        self._slope_cache = (px, py, pz, (d0, d1))
+        return d0, d1
+
+    def forget(self) -> None:
+        """Drop the cached tangential slope (call when the cylinder is replaced or deformed)."""
+        self._slope_cache = None
+        self._slope_cylinder = None
 
     def _cap_row(
         self,

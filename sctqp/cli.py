@@ -1,0 +1,134 @@
+"""Command line: ``sctqp demo`` (the main job), ``sctqp learn`` (fit a skill from a CSV of demonstrations)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+app = typer.Typer(add_completion=False, help="Shared control skills for assistive robot arms.")
+
+
+def _format_summary(name: str, summary: dict) -> str:
+    counts = ", ".join(f"{k}={v}" for k, v in summary["status_counts"].items())
+    return (
+        f"  {name:<22} max level {summary['max_level']:.4f}  min margin {summary['min_margin']:+.4f}  "
+        f"max EE speed {1e3 * summary['max_ee_speed']:6.1f} mm/s  joint-limit excess "
+        f"{summary['max_joint_limit_violation']:.1e} rad  real-time x{summary['real_time_factor']:.1f}  [{counts}]"
+    )
+
+
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option(help="output folder for figures and the JSON report")] = Path("out/demo"),
+    duration: Annotated[float, typer.Option(help="simulated seconds per closed-loop run")] = 20.0,
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+    html: Annotated[bool, typer.Option(help="also write a meshcat HTML scene")] = True,
+) -> None:
+    """Learn a skill from the bundled demonstrations, then run it in closed loop in MuJoCo.
+
+    Writes: skill.png (KMP mean, covariance, cylinder), rollout_<user>.png for each scripted user,
+    correction.png (the skill adapted in correction mode), report.json, and scene.html (meshcat).
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from sctqp.cylinder import GeneralizedCylinder
+    from sctqp.demos import load_example_demonstrations
+    from sctqp.sim.scenarios import build_panda_setup
+    from sctqp.skill import Skill
+    from sctqp.viz import plot_rollout, plot_skill
+
+    if not (np.isfinite(duration) and duration > 0):
+        raise typer.BadParameter(f"duration must be > 0 s, got {duration}")
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    demos = load_example_demonstrations()
+    typer.echo(f"Learning a skill from {len(demos)} bundled demonstrations ...")
+    skill = Skill.learn(demos, rng=rng, name="approach")
+    phases = skill.phases
+    mean, covariance = skill.kmp.predict(phases)
+    baseline = GeneralizedCylinder.from_demonstrations(demos)
+    error = skill.kmp.covariance_reproduction_error()
+    plot_skill(out / "skill.png", demos, phases, mean, covariance, skill.cylinder, reference_cylinder=baseline)
+    typer.echo(
+        f"  KMP: N = {skill.kmp.n_points} reference points; covariance at the reference phases within "
+        f"{100 * np.median(error):.1f} % (median) / {100 * error.max():.1f} % (max) of the GMR's"
+    )
+    typer.echo(f"  cylinder: {skill.cylinder.n_sections} sections; figure {out / 'skill.png'}")
+
+    setup = build_panda_setup(rng=rng, skill=skill)
+    report: dict[str, object] = {"kmp_covariance_error_max": float(error.max()), "runs": {}}
+    typer.echo(f"Closed loop at 1 kHz, {duration:g} s per scripted user (EE must stay inside: level <= 1):")
+    for name, user in setup.users.items():
+        rollout = setup.loop.run(user, duration, q0=setup.q_start)
+        summary = rollout.summary()
+        report["runs"][name] = summary  # type: ignore[index]
+        typer.echo(_format_summary(name, summary))
+        plot_rollout(out / f"rollout_{name}.png", rollout, skill.cylinder, title=f"user: {name}")
+
+    typer.echo("Correction mode: deform the skill at s = 0.4 by pushing +z for 2 s, then run the adapted skill.")
+    skill.begin_correction(0.4)
+    for _ in range(100):
+        skill.correct(np.array([0.0, 0.0, 1.0]), 0.02)
+    adapted = skill.end_correction()
+    displacement = np.linalg.norm(skill.directrix_displacement(), axis=1)
+    setup.controller.set_cylinder(adapted)
+    rollout = setup.loop.run(setup.users["along_directrix"], duration, q0=setup.q_start)
+    summary = rollout.summary()
+    report["correction"] = {"max_directrix_displacement_m": float(displacement.max()), "run": summary}
+    typer.echo(f"  directrix moved by up to {1e3 * displacement.max():.1f} mm (at the goal: {1e3 * displacement[-1]:.2f} mm)")
+    typer.echo(_format_summary("adapted, along", summary))
+    adapted_mean = skill.kmp.predict_mean(phases)
+    plot_skill(
+        out / "correction.png",
+        demos,
+        phases,
+        adapted_mean,
+        covariance,
+        adapted,
+        reference_cylinder=skill.original_cylinder,
+        adapted_mean=adapted_mean,
+        title="Skill adapted in correction mode (red) vs learned (blue area = original sections)",
+    )
+    plot_rollout(out / "rollout_adapted.png", rollout, adapted, title="adapted skill, user along the directrix")
+
+    if html:
+        from sctqp.robot.resources import find_model_file
+        from sctqp.viz import SkillScene
+
+        scene = SkillScene()
+        scene.add_robot(find_model_file("panda/panda.xml"), rollout.q[-1])
+        scene.add_cylinder("learned", skill.original_cylinder, colour="blue", opacity=0.2)
+        scene.add_cylinder("adapted", adapted, colour="red", opacity=0.2)
+        scene.add_trajectory("end_effector", rollout.ee_position, colour="green")
+        path = scene.save_html(out / "scene.html")
+        typer.echo(f"  meshcat scene: {path}")
+
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    typer.echo(f"Report: {out / 'report.json'}")
+
+
+@app.command()
+def learn(
+    demonstrations: Annotated[Path, typer.Argument(help="CSV with columns demo,t,x,y,z (or .npz)")],
+    out: Annotated[Path, typer.Option(help="figure to write")] = Path("out/skill.png"),
+    seed: Annotated[int, typer.Option(help="random seed")] = 0,
+) -> None:
+    """Learn a skill from recorded demonstrations and write its figure."""
+    from sctqp.demos import DemonstrationSet
+    from sctqp.skill import Skill
+    from sctqp.viz import plot_skill
+
+    loader = DemonstrationSet.load_npz if demonstrations.suffix == ".npz" else DemonstrationSet.load_csv
+    demos = loader(demonstrations)
+    skill = Skill.learn(demos, rng=np.random.default_rng(seed))
+    mean, covariance = skill.kmp.predict(skill.phases)
+    plot_skill(out, demos, skill.phases, mean, covariance, skill.cylinder)
+    typer.echo(f"learned from {len(demos)} demonstrations; figure {out}")
+
+
+if __name__ == "__main__":
+    app()
