@@ -1,0 +1,109 @@
+"""SCT and correction mode in the MuJoCo closed loop (real controller, real proxsuite, real physics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sctqp.control.input_mapping import LinearVelocityMapping
+from sctqp.demos import load_example_demonstrations
+from sctqp.demos.lift import make_lift_demonstrations
+from sctqp.errors import InvalidParameterError
+from sctqp.sim.scenarios import build_panda_setup
+from sctqp.sim.users import AlongDirectrixUser, ConstantUser
+from sctqp.skill import Skill
+from sctqp.supervisors import CorrectionSupervisor, TemplateSupervisor
+from sctqp.template import SharedControlTemplate, TemplateState, Transition, all_of, near_end, phase_reached
+
+LEVEL_TOLERANCE = 1.02  # the closed-loop tolerance stated in tests/test_closed_loop.py
+
+
+class Schedule:
+    """A user that hands over to the next user at given times: [(t_from, user), ...]."""
+
+    def __init__(self, plan):
+        self.plan = sorted(plan, key=lambda item: item[0])
+
+    def __call__(self, t, observation):
+        current = self.plan[0][1]
+        for start, user in self.plan:
+            if t >= start:
+                current = user
+        return current(t, observation)
+
+
+@pytest.fixture(scope="module")
+def approach_skill() -> Skill:
+    return Skill.learn(load_example_demonstrations(), rng=np.random.default_rng(0), name="approach")
+
+
+def test_pick_template_switches_to_lift_at_the_goal_and_lifts(approach_skill: Skill) -> None:
+    approach = Skill(approach_skill.kmp.copy(), name="approach")
+    goal = approach.cylinder.centers[-1]
+    lift = Skill.learn(
+        make_lift_demonstrations(rng=np.random.default_rng(1), start=goal),
+        rng=np.random.default_rng(2),
+        n_components=4,
+        name="lift",
+    )
+    setup = build_panda_setup(rng=np.random.default_rng(3), skill=approach)
+    template = SharedControlTemplate(
+        [
+            TemplateState(
+                "approach",
+                approach,
+                LinearVelocityMapping("world"),
+                [Transition("lift", all_of(phase_reached(0.95), near_end(approach, 0.015)), "at the grasp pose")],
+                gripper="open",
+            ),
+            TemplateState("lift", lift, LinearVelocityMapping("world"), gripper="close"),
+        ],
+        initial="approach",
+    )
+    template.attach(setup.controller)
+    supervisor = TemplateSupervisor(template, AlongDirectrixUser(frame="world"), gripper=setup.arm.set_gripper)
+    rollout = setup.loop.run(supervisor, 8.0, q0=setup.q_start)
+    assert [(c.source, c.target) for c in supervisor.changes] == [("approach", "lift")]
+    switch = int(round(supervisor.changes[0].time / rollout.control_period))
+    assert np.linalg.norm(rollout.ee_position[switch] - goal) < 0.015
+    # after the switch the arm goes up the lift skill and ends near its top, inside its cylinder
+    assert rollout.ee_position[-1, 2] > goal[2] + 0.1
+    assert np.nanmax(rollout.level) <= LEVEL_TOLERANCE
+    assert setup.arm.data.ctrl[setup.arm._gripper_id] == 0.0  # the gripper was closed on entering "lift"
+    assert not setup.arm.data.warning.number.any()
+
+
+def test_correction_mode_deforms_the_skill_holds_the_arm_and_resumes_on_the_adapted_cylinder(
+    approach_skill: Skill,
+) -> None:
+    skill = Skill(approach_skill.kmp.copy(), name="approach")
+    setup = build_panda_setup(rng=np.random.default_rng(4), skill=skill)
+    along = AlongDirectrixUser(frame="world")
+    user = Schedule([(0.0, along), (1.0, ConstantUser([0.0, 0.0, 1.0])), (3.0, along)])
+    supervisor = CorrectionSupervisor(skill, setup.controller, user, triggers=[1.0, 3.0])
+    rollout = setup.loop.run(supervisor, 6.0, q0=setup.q_start)
+    (log,) = supervisor.log
+    assert log.end_time == pytest.approx(3.0) and log.updates >= 95  # 50 Hz over 2 s
+    # the directrix moved up at s_hat by eq. (2): P(s_hat, s_hat) alpha integral(u)
+    kmp = skill.kmp
+    projector = kmp.correction_projector([log.phase], log.phase)[0]
+    integral = np.array([0.0, 0.0, 1.0]) * (log.updates - 1) / supervisor.update_rate
+    expected = projector @ (kmp.correction_gain * integral)
+    moved = kmp.predict_mean([log.phase])[0] - kmp.predict_mean_without_corrections([log.phase])[0]
+    np.testing.assert_allclose(moved, expected, rtol=1e-6, atol=1e-9)
+    assert moved[2] > 1e-3
+    # the arm holds during the correction (commands go to the skill), then moves again
+    during = slice(int(1.2 / rollout.control_period), int(2.9 / rollout.control_period))
+    speeds = np.linalg.norm(np.diff(rollout.ee_position[during], axis=0), axis=1) / rollout.control_period
+    assert speeds.max() < 0.02
+    after = rollout.ee_position[-1] - rollout.ee_position[int(3.0 / rollout.control_period)]
+    assert np.linalg.norm(after) > 0.05
+    # the controller now enforces the adapted cylinder, and the arm stayed inside whatever was active
+    assert setup.controller.cylinder is skill.cylinder
+    assert not np.allclose(skill.cylinder.centers, skill.original_cylinder.centers)
+    assert np.nanmax(rollout.level) <= LEVEL_TOLERANCE
+
+
+def test_correction_triggers_must_increase(approach_skill: Skill) -> None:
+    with pytest.raises(InvalidParameterError, match="strictly increasing"):
+        CorrectionSupervisor(approach_skill, None, ConstantUser([0, 0, 0]), triggers=[2.0, 1.0])
