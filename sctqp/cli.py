@@ -104,6 +104,7 @@ def demo(
         scene.add_cylinder("learned", skill.original_cylinder, colour="blue", opacity=0.2)
         scene.add_cylinder("adapted", adapted, colour="red", opacity=0.2)
         scene.add_trajectory("end_effector", rollout.ee_position, colour="green")
+        scene.set_camera((1.3, -1.0, 0.9))
         path = scene.save_html(out / "scene.html")
         typer.echo(f"  meshcat scene: {path}")
 

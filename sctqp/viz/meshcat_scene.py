@@ -103,6 +103,12 @@ class SkillScene:
         viewer.display(full_q)
         self._robot_viewer = viewer
 
+    def set_camera(self, position: np.ndarray = (1.2, -1.2, 0.8)) -> None:
+        """Place the viewer's camera at ``position`` (3,) m (world frame, z up); it looks at the origin."""
+        x, y, z = (float(v) for v in position)
+        # the node below "rotated" is in three.js (y-up) coordinates: world (x, y, z) = (a, -c, b)
+        self.visualizer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
+
     def save_html(self, path: str | Path) -> Path:
         """Write the current scene as a self-contained HTML page; returns the path."""
         path = Path(path)
