@@ -80,13 +80,18 @@ def cost_scaling(sizes: tuple[int, ...], repeats: int) -> dict[str, object]:
     return {"rows": rows, "growth_exponents": exponents}
 
 
+def _areas_on(grid: np.ndarray, skill: Skill) -> np.ndarray:
+    """Section areas (m^2) of ``skill``'s cylinder interpolated onto the phases ``grid``."""
+    return np.interp(grid, skill.cylinder.phases, skill.cylinder.section_areas())
+
+
 def motion_freedom(phase: float = 0.45, displacement: float = 0.02) -> dict[str, object]:
     """Move the directrix by ``displacement`` m along +z at ``phase`` with both methods; compare section areas."""
     demos = load_example_demonstrations()
     base = Skill.learn(demos, rng=np.random.default_rng(0), name="learned")
-    index = int(np.argmin(np.abs(base.phases - phase)))
-    s_hat = float(base.phases[index])
-    area_learned = base.cylinder.section_areas()
+    s_hat = float(phase)
+    grid = np.linspace(0.0, 1.0, 401)
+    area_learned = _areas_on(grid, base)
 
     # NS-KMP: integrate a +z command until the directrix moved by `displacement` at s_hat (eq. 2 is linear)
     ns = Skill(base.kmp.copy(), name="ns-kmp")
@@ -103,30 +108,31 @@ def motion_freedom(phase: float = 0.45, displacement: float = 0.02) -> dict[str,
     via = Skill(via_kmp, name="via-point")
 
     def moved(skill: Skill) -> float:
-        return float(skill.cylinder.centers[index, 2] - base.cylinder.centers[index, 2])
+        return float(skill.kmp.predict_mean([s_hat])[0, 2] - base.kmp.predict_mean([s_hat])[0, 2])
 
-    ratio_ns = ns.cylinder.section_areas() / area_learned
-    ratio_via = via.cylinder.section_areas() / area_learned
-    near = np.abs(base.phases - s_hat) <= 0.05
+    at = int(np.argmin(np.abs(grid - s_hat)))
+    near = np.abs(grid - s_hat) <= 0.05
+    ratio_ns = _areas_on(grid, ns) / area_learned
+    ratio_via = _areas_on(grid, via) / area_learned
     return {
         "phase": s_hat,
         "requested_displacement_m": displacement,
         "ns_kmp": {
             "displacement_m": moved(ns),
             "joystick_seconds_at_full_deflection": float(seconds),
-            "area_ratio_at_phase": float(ratio_ns[index]),
+            "area_ratio_at_phase": float(ratio_ns[at]),
             "min_area_ratio_within_0.05": float(ratio_ns[near].min()),
         },
         "via_point": {
             "displacement_m": moved(via),
-            "area_ratio_at_phase": float(ratio_via[index]),
+            "area_ratio_at_phase": float(ratio_via[at]),
             "min_area_ratio_within_0.05": float(ratio_via[near].min()),
         },
         "_curves": {
-            "phases": base.phases.tolist(),
+            "phases": grid.tolist(),
             "learned": area_learned.tolist(),
-            "ns": ns.cylinder.section_areas().tolist(),
-            "via": via.cylinder.section_areas().tolist(),
+            "ns": (ratio_ns * area_learned).tolist(),
+            "via": (ratio_via * area_learned).tolist(),
         },
     }
 
