@@ -11,12 +11,15 @@ import json
 import os
 import platform
 import time
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import numpy as np
-
+# single-threaded BLAS before numpy is imported: threading tiny matrices only adds noise here
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
 
 
 def measure(function: Callable[[], object], *, repeats: int, warmup: int = 5) -> dict[str, float]:
@@ -49,14 +52,17 @@ def bench_kmp(quick: bool) -> dict[str, object]:
         predict = measure(lambda kmp=kmp: kmp.predict(phases), repeats=repeats)
         hats = iter(np.random.default_rng(2).uniform(0.05, 0.95, size=100000))
 
-        def correction_update(kmp: KMP = kmp) -> None:
+        covariance = kmp.predict_covariance(phases)
+
+        def correction_update(
+            kmp: KMP = kmp, hats: Iterator[float] = hats, covariance: np.ndarray = covariance
+        ) -> None:
             kmp.clear_corrections()
             kmp.start_correction(float(next(hats)))
             kmp.apply_correction_command(np.array([1.0, 0.0, 0.0]), 0.01)
             mean = kmp.predict_mean(phases)
             GeneralizedCylinder.from_trajectory(phases, mean, covariance)
 
-        covariance = kmp.predict_covariance(phases)
         correction = measure(correction_update, repeats=repeats)
         kmp.clear_corrections()
         via_full = _via_point_cost(kmp, "full", repeats=max(5, repeats // 10))
@@ -95,7 +101,9 @@ def bench_cylinder(quick: bool) -> dict[str, object]:
     cylinder = GeneralizedCylinder.from_kmp(kmp, n_sections=200)
     rng = np.random.default_rng(4)
     s_values = rng.uniform(0.0, 1.0, 2000)
-    points = cylinder.centers[(s_values * (len(cylinder.phases) - 1)).astype(int)] + rng.normal(0, 0.01, (2000, 3))
+    points = cylinder.centers[(s_values * (len(cylinder.phases) - 1)).astype(int)] + rng.normal(
+        0, 0.01, (2000, 3)
+    )
     a_rows = np.zeros((8, 3))
     b_rows = np.zeros(8)
     index = iter(range(10**9))
@@ -109,9 +117,7 @@ def bench_cylinder(quick: bool) -> dict[str, object]:
         i = next(index) % 2000
         cylinder.locate(points[i], phase_hint=float(s_values[i]))
 
-    build = measure(
-        lambda: GeneralizedCylinder.from_kmp(kmp, n_sections=200), repeats=20 if quick else 50
-    )
+    build = measure(lambda: GeneralizedCylinder.from_kmp(kmp, n_sections=200), repeats=20 if quick else 50)
     return {
         "locate_and_polytope_rows": measure(locate_and_rows, repeats=5000),
         "locate_only": measure(locate_only, repeats=5000),
@@ -119,64 +125,173 @@ def bench_cylinder(quick: bool) -> dict[str, object]:
     }
 
 
-def bench_controller(quick: bool) -> dict[str, object]:
-    """One controller step on the Panda, next to mink's solve_ik on the same arm."""
-    from sctqp.experiments_support import build_panda_setup  # type: ignore[import-not-found]
+def _panda_setup() -> object:
+    from sctqp.sim.scenarios import build_panda_setup
 
-    setup = build_panda_setup(rng=np.random.default_rng(0))
-    controller, q0 = setup.controller, setup.q_start
+    return build_panda_setup(rng=np.random.default_rng(0))
+
+
+def _recorded_run(setup: object, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """Joint positions (n, 7) and commands (n, 3) of a closed-loop run with the random user."""
+    rollout = setup.loop.run(setup.users["random"], seconds, q0=setup.q_start)  # type: ignore[attr-defined]
+    return rollout.q.copy(), rollout.command.copy()
+
+
+def bench_controller(quick: bool) -> dict[str, object]:
+    """One controller step on the Panda, next to mink's solve_ik on the same arm, interleaved tick by tick.
+
+    The configurations and commands are those of a recorded closed-loop run (random user), replayed in
+    order, so the warm start and the phase hint see a realistic sequence. For each tick the sctqp step and
+    then mink (configuration update + solve_ik) are timed back to back, so both see the same machine load;
+    ``mink_over_sctqp`` is the ratio of medians (target >= 1 / 0.7). ``passes`` replays are run and the
+    figures of every pass are reported with the median over passes.
+    """
+    setup = _panda_setup()
+    controller = setup.controller  # type: ignore[attr-defined]
+    q_log, command_log = _recorded_run(setup, 2.0 if quick else 5.0)
+    mink_solver = _MinkSolver(setup)
+    n = q_log.shape[0]
+    passes = 3 if quick else 5
+    per_pass = []
+    for _ in range(passes):
+        controller.reset()
+        for k in range(20):  # warm-up (also the first-call costs of proxsuite and daqp)
+            controller.step(q_log[k], command_log[k], k * 1e-3, k * 1e-3)
+            mink_solver.solve(q_log[k])
+        controller.reset()
+        ours = np.empty(n)
+        theirs = np.empty(n)
+        theirs_ik_only = np.empty(n)
+        clock = time.perf_counter_ns
+        for k in range(n):
+            q = q_log[k]
+            command = command_log[k]
+            t = k * 1e-3
+            start = clock()
+            controller.step(q, command, t, t)
+            middle = clock()
+            mink_solver.update(q)
+            after_update = clock()
+            mink_solver.solve_only()
+            end = clock()
+            ours[k] = middle - start
+            theirs[k] = end - middle
+            theirs_ik_only[k] = end - after_update
+        per_pass.append(
+            {
+                "sctqp_step": _stats(ours),
+                "mink_update_and_solve_ik": _stats(theirs),
+                "mink_solve_ik_only": _stats(theirs_ik_only),
+            }
+        )
+    summary: dict[str, object] = {}
+    for key in ("sctqp_step", "mink_update_and_solve_ik", "mink_solve_ik_only"):
+        summary[key] = {
+            stat: float(np.median([p[key][stat] for p in per_pass])) for stat in ("median_us", "p99_us")
+        }
+    ratios = [p["mink_update_and_solve_ik"]["median_us"] / p["sctqp_step"]["median_us"] for p in per_pass]
+    ratios_ik = [p["mink_solve_ik_only"]["median_us"] / p["sctqp_step"]["median_us"] for p in per_pass]
+    summary["mink_over_sctqp"] = float(np.median(ratios))
+    summary["mink_solve_ik_only_over_sctqp"] = float(np.median(ratios_ik))
+    summary["mink_solver"] = mink_solver.solver
+    summary["mink_solver_medians_us"] = mink_solver.solver_medians
+    summary["fixed_q_step"] = _fixed_q_step(controller, setup.q_start, quick)  # type: ignore[attr-defined]
+    summary["passes"] = per_pass
+    summary["ticks_per_pass"] = n
+    return summary
+
+
+def _stats(samples_ns: np.ndarray) -> dict[str, float]:
+    samples = samples_ns / 1e3
+    return {"median_us": float(np.median(samples)), "p99_us": float(np.percentile(samples, 99))}
+
+
+def _fixed_q_step(controller: object, q0: np.ndarray, quick: bool) -> dict[str, float]:
+    """The step at a fixed configuration with random commands (the benchmark's earlier form)."""
     rng = np.random.default_rng(5)
     commands = rng.uniform(-1, 1, (4096, 3))
     counter = iter(range(10**9))
     q = q0.copy()
+    controller.reset()  # type: ignore[attr-defined]
 
     def step() -> None:
         i = next(counter)
-        controller.step(q, commands[i % 4096], command_time=i * 1e-3, now=i * 1e-3)
+        controller.step(q, commands[i % 4096], command_time=i * 1e-3, now=i * 1e-3)  # type: ignore[attr-defined]
 
-    result: dict[str, object] = {"sctqp_step": measure(step, repeats=5000 if not quick else 2000)}
-    try:
-        result["mink_solve_ik"] = _bench_mink(quick)
-        result["sctqp_over_mink"] = result["sctqp_step"]["median_us"] / result["mink_solve_ik"]["median_us"]  # type: ignore[index]
-    except ImportError as error:  # mink is an optional benchmark dependency
-        result["mink_solve_ik"] = f"skipped: {error}"
-    return result
+    return measure(step, repeats=2000 if quick else 5000)
 
 
-def _bench_mink(quick: bool) -> dict[str, float]:
-    """mink.solve_ik on the same Panda MJCF: a frame task, configuration and velocity limits, daqp."""
-    import mink
-    import mujoco
+class _MinkSolver:
+    """mink.solve_ik on the same Panda MJCF: a FrameTask (position cost 1, orientation cost 0.1, as our
+    weights), ConfigurationLimit + VelocityLimit (the robot's limits), dt = 1 ms, with the fastest of the
+    QP solvers qpsolvers offers here (chosen by a short timing at construction)."""
 
-    from sctqp.robot import panda_model_path  # type: ignore[attr-defined]
+    def __init__(self, setup: object) -> None:
+        import mink
+        import mujoco
+        import qpsolvers
 
-    model = mujoco.MjModel.from_xml_path(str(panda_model_path()))
-    configuration = mink.Configuration(model)
-    configuration.update_from_keyframe("home")
-    task = mink.FrameTask("ee_site", "site", position_cost=1.0, orientation_cost=0.1)
-    target = configuration.get_transform_frame_to_world("ee_site", "site")
-    task.set_target(target)
-    velocity_limits = {model.joint(i).name: 2.0 for i in range(7)}
-    limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, velocity_limits)]
-    solver = "daqp"
+        from sctqp.robot.resources import find_model_file
 
-    def solve() -> None:
-        mink.solve_ik(configuration, [task], 1e-3, solver, damping=1e-6, limits=limits)
+        self._mink = mink
+        robot = setup.robot  # type: ignore[attr-defined]
+        model = mujoco.MjModel.from_xml_path(str(find_model_file("panda/panda.xml")))
+        self.configuration = mink.Configuration(model)
+        self.configuration.update_from_keyframe("home")
+        self._qpos = self.configuration.q.copy()
+        self._qpos_indices = np.array([model.joint(name).qposadr[0] for name in robot.joint_names])
+        self.task = mink.FrameTask("ee_site", "site", position_cost=1.0, orientation_cost=0.1)
+        q_start = setup.q_start  # type: ignore[attr-defined]
+        self.update(q_start)
+        target = self.configuration.get_transform_frame_to_world("ee_site", "site")
+        # a target 5 cm away, so the task is active (the step is not a trivial zero)
+        offset = mink.SE3.from_translation(np.array([0.05, 0.0, 0.0]))
+        self.task.set_target(offset @ target)
+        velocities = {name: float(v) for name, v in zip(robot.joint_names, robot.v_max, strict=True)}
+        self.limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, velocities)]
+        self.solver_medians: dict[str, float] = {}
+        for solver in qpsolvers.available_solvers:
+            if solver not in ("daqp", "proxqp", "clarabel", "quadprog", "osqp", "highs", "piqp"):
+                continue
+            self.solver = solver
+            with warnings.catch_warnings():  # qpsolvers warns that clarabel wants sparse matrices
+                warnings.simplefilter("ignore")
+                try:
+                    self.solve_only()
+                except Exception:  # a solver that cannot take this problem is skipped
+                    continue
+                self.solver_medians[solver] = measure(self.solve_only, repeats=300)["median_us"]
+        self.solver = min(self.solver_medians, key=self.solver_medians.__getitem__)
 
-    return measure(solve, repeats=2000 if quick else 5000)
+    def update(self, q: np.ndarray) -> None:
+        self._qpos[self._qpos_indices] = q
+        self.configuration.update(self._qpos)
+
+    def solve_only(self) -> np.ndarray:
+        return self._mink.solve_ik(
+            self.configuration, [self.task], 1e-3, self.solver, damping=1e-6, limits=self.limits
+        )
+
+    def solve(self, q: np.ndarray) -> np.ndarray:
+        self.update(q)
+        return self.solve_only()
 
 
 def bench_closed_loop(quick: bool) -> dict[str, object]:
-    """Closed loop at 1 kHz in MuJoCo with a scripted user: real-time factor."""
-    from sctqp.experiments_support import build_panda_setup  # type: ignore[import-not-found]
-
-    setup = build_panda_setup(rng=np.random.default_rng(0))
+    """Closed loop at 1 kHz in MuJoCo with the random scripted user: real-time factor (median of runs)."""
+    setup = _panda_setup()
     duration = 5.0 if quick else 20.0
-    start = time.perf_counter()
-    rollout = setup.loop.run(setup.users["random"], duration, q0=setup.q_start)
-    wall = time.perf_counter() - start
-    return {"simulated_s": duration, "wall_s": wall, "real_time_factor": duration / wall,
-            "summary": rollout.summary()}
+    runs = []
+    for _ in range(3):
+        rollout = setup.loop.run(setup.users["random"], duration, q0=setup.q_start)  # type: ignore[attr-defined]
+        runs.append(rollout.summary())
+    factors = [run["real_time_factor"] for run in runs]
+    return {
+        "simulated_s": duration,
+        "real_time_factor": float(np.median(factors)),
+        "real_time_factors": factors,
+        "summary": runs[0],
+    }
 
 
 BENCHMARKS = {
@@ -194,7 +309,10 @@ def main() -> None:
     parser.add_argument("--only", nargs="*", choices=sorted(BENCHMARKS), help="run only these")
     parser.add_argument("--out", type=Path, default=Path("out/benchmarks.json"))
     args = parser.parse_args()
-    results: dict[str, object] = {"machine": platform.processor() or platform.machine(), "cores": os.cpu_count()}
+    results: dict[str, object] = {
+        "machine": platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+    }
     for name in args.only or BENCHMARKS:
         print(f"== {name}", flush=True)
         results[name] = BENCHMARKS[name](args.quick)

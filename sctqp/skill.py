@@ -22,7 +22,11 @@ __all__ = ["Skill"]
 
 
 class Skill:
-    """A KMP and its generalized cylinder on a fixed grid of ``n_sections`` phases in [0, 1].
+    """A KMP and its generalized cylinder of ``n_sections`` sections (:meth:`GeneralizedCylinder.from_kmp`).
+
+    The sections are spaced uniformly in arc length of the mean (labelled by their KMP phase) with chord
+    tangents over the local section size, so the tube stays regular where the mean moves slowly (the rest
+    poses at the start and the end); the section phases therefore change when a correction deforms the mean.
 
     Args:
         kmp: the learned movement primitive (position output, D = 3).
@@ -33,7 +37,8 @@ class Skill:
     Attributes:
         cylinder: the current cylinder (adapted by corrections).
         original_cylinder: the cylinder of the unadapted KMP.
-        phases: (n_sections,) the section phases.
+        phases: (n_sections,) the current cylinder's section phases, strictly increasing from 0 to 1 (not
+            equally spaced).
     """
 
     def __init__(self, kmp: KMP, *, n_sections: int = 200, confidence: float = 0.95, name: str = "skill"):
@@ -44,12 +49,12 @@ class Skill:
         self.kmp = kmp
         self.name = name
         self.confidence = float(confidence)
-        self.phases = np.linspace(0.0, 1.0, n_sections)
-        # the covariance profile never changes under corrections: predict it once
-        self._covariances = kmp.predict_covariance(self.phases)
+        self.n_sections = n_sections
         self.cylinder = self._build_cylinder()
         self.original_cylinder = self.cylinder
-        self._previous_centers = self.cylinder.centers
+        self._last_step: tuple[float, np.ndarray] | None = (
+            None  # (s_hat, mean weight change w_c) of correct()
+        )
 
     @classmethod
     def learn(
@@ -68,12 +73,14 @@ class Skill:
         kmp = KMP.fit(demos, n_phases=n_phases, n_components=n_components, rng=rng, **kmp_kwargs)
         return cls(kmp, n_sections=n_sections, confidence=confidence, name=name)
 
+    @property
+    def phases(self) -> np.ndarray:
+        """(n_sections,) the current cylinder's section phases."""
+        return self.cylinder.phases
+
     def _build_cylinder(self) -> GeneralizedCylinder:
-        mean = self.kmp.predict_mean(self.phases)
-        tangents = self.kmp.predict_mean_derivative(self.phases)
-        return GeneralizedCylinder.from_trajectory(
-            self.phases, mean, self._covariances, confidence=self.confidence, tangents=tangents
-        )
+        # the KMP caches the covariance of the equally spaced grid from_kmp predicts it on
+        return GeneralizedCylinder.from_kmp(self.kmp, n_sections=self.n_sections, confidence=self.confidence)
 
     # ------------------------------------------------------------------ correction mode
     @property
@@ -94,8 +101,12 @@ class Skill:
         Returns the regenerated cylinder (also stored as :attr:`cylinder`). Cost: one small update of the
         KMP weights (no refactorisation) and one cylinder build, O(N n_sections).
         """
-        self._previous_centers = self.cylinder.centers
+        active = self.kmp.active_correction
+        before = self.kmp.corrections[active][1] if active is not None else None
         self.kmp.apply_correction_command(command, dt)
+        assert before is not None and self.kmp.active_correction is not None
+        s_hat, after = self.kmp.corrections[self.kmp.active_correction]
+        self._last_step = (s_hat, after - before)
         self.cylinder = self._build_cylinder()
         return self.cylinder
 
@@ -108,19 +119,23 @@ class Skill:
         """Drop every correction: back to the learned skill."""
         self.kmp.clear_corrections()
         self.cylinder = self.original_cylinder
-        self._previous_centers = self.cylinder.centers
+        self._last_step = None
         return self.cylinder
 
     def directrix_displacement(self) -> np.ndarray:
-        """(n_sections, 3) m: how far every section centre has moved from the learned skill."""
-        return self.cylinder.centers - self.original_cylinder.centers
+        """(n_sections, 3) m: how far the mean has moved from the learned skill, at the current phases."""
+        return self.kmp.predict_mean(self.phases) - self.kmp.predict_mean_without_corrections(self.phases)
 
     def section_velocity(self, phase: float, dt: float) -> np.ndarray:
-        """(3,) m/s: the velocity of the section centre at ``phase`` during the last :meth:`correct` step."""
+        """(3,) m/s: velocity of the mean m(phase) during the last :meth:`correct` step of duration ``dt``.
+
+        This is P(phase, s_hat) delta_w / dt (the KMP correction term of that step at a fixed phase), zero
+        before any step and after :meth:`reset_corrections`.
+        """
         if not (math.isfinite(dt) and dt > 0.0):
             raise InvalidParameterError(f"dt must be a finite duration > 0 (s), got {dt!r}")
-        moved = self.cylinder.centers - self._previous_centers
-        index = float(np.clip(phase, 0.0, 1.0)) * (len(self.phases) - 1)
-        low = min(int(index), len(self.phases) - 2)
-        weight = index - low
-        return ((1.0 - weight) * moved[low] + weight * moved[low + 1]) / dt
+        if self._last_step is None:
+            return np.zeros(3)
+        s_hat, step = self._last_step
+        s = float(np.clip(phase, 0.0, 1.0))
+        return (self.kmp.correction_projector(np.array([s]), s_hat)[0] @ step) / dt

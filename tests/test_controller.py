@@ -313,6 +313,8 @@ def test_config_validation() -> None:
         ControllerConfig(row_gain=2000.0, dt=0.001)
     with pytest.raises(InvalidParameterError):
         ControllerConfig(n_sides=2)
+    with pytest.raises(InvalidParameterError, match="slope_method"):
+        ControllerConfig(slope_method="secant")
 
 
 def test_step_time_is_bounded(panda, cylinder) -> None:

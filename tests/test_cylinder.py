@@ -281,7 +281,7 @@ class AnalyticKmp:
 
 def test_from_kmp_uses_the_analytic_derivative():
     kmp = AnalyticKmp()
-    cyl = GeneralizedCylinder.from_kmp(kmp, n_sections=120)
+    cyl = GeneralizedCylinder.from_kmp(kmp, n_sections=120, sampling="phase", tangent_baseline=None)
     phases = np.linspace(0.0, 1.0, 120)
     mean, cov = kmp.predict(phases)
     derivative = kmp.predict_mean_derivative(phases)
@@ -289,3 +289,69 @@ def test_from_kmp_uses_the_analytic_derivative():
     np.testing.assert_allclose(cyl.centers, mean)
     expected = schur_section(cov[60], cyl.bases[60], cyl.tangents[60])
     np.testing.assert_allclose(cyl.shapes[60], expected, rtol=1e-9)
+
+
+def test_from_kmp_default_spaces_sections_in_arc_length_and_interpolates_the_covariance():
+    kmp = AnalyticKmp()
+    cyl = GeneralizedCylinder.from_kmp(kmp, n_sections=120)
+    mean, cov = kmp.predict(cyl.phases)
+    np.testing.assert_allclose(cyl.centers, mean, atol=1e-15)  # centres: the mean at their own phases
+    assert cyl.phases[0] == 0.0 and cyl.phases[-1] == 1.0 and np.all(np.diff(cyl.phases) > 0.0)
+    # the helix has constant speed, so arc-length spacing is (almost) uniform phase spacing
+    np.testing.assert_allclose(cyl.phases, np.linspace(0.0, 1.0, 120), atol=1e-4)
+    # chord tangents over a baseline much shorter than the helix radius: close to the analytic tangent
+    derivative = kmp.predict_mean_derivative(cyl.phases)
+    unit = derivative / np.linalg.norm(derivative, axis=1)[:, None]
+    assert np.einsum("ij,ij->i", cyl.tangents, unit).min() > 0.99
+    # sections: the Schur slice of the (here exactly linear in s) covariance
+    expected = schur_section(cov[60], cyl.bases[60], cyl.tangents[60])
+    np.testing.assert_allclose(cyl.shapes[60], expected, rtol=1e-9)
+    with pytest.raises(InvalidParameterError, match="sampling"):
+        GeneralizedCylinder.from_kmp(kmp, sampling="time")
+    with pytest.raises(InvalidParameterError, match="tangent_baseline"):
+        GeneralizedCylinder.from_kmp(kmp, tangent_baseline="wide")
+
+
+class SlowEndsKmp:
+    """Duck-typed KMP that starts and stops at rest (minimum-jerk progress) and wiggles by 3 mm.
+
+    The straight 0.4 m directrix has wide sections (sigma 2 cm) and a sideways wiggle whose analytic tangent
+    turns fastest exactly where the mean barely moves, like a GMR mean near recorded rest poses.
+    """
+
+    def predict(self, phases):
+        return self.predict_mean(phases), self.predict_covariance(phases)
+
+    def predict_mean(self, phases):
+        s = np.asarray(phases, dtype=np.float64)
+        progress = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+        wiggle = 0.003 * np.sin(40.0 * s)
+        return np.stack([0.4 * progress, wiggle, 0.5 + 0.0 * s], axis=1)
+
+    def predict_covariance(self, phases):
+        s = np.asarray(phases, dtype=np.float64)
+        return np.broadcast_to(np.eye(3) * 0.02**2, (s.size, 3, 3)).copy()
+
+    def predict_mean_derivative(self, phases):
+        s = np.asarray(phases, dtype=np.float64)
+        dprogress = 30.0 * s**2 * (1.0 - s) ** 2
+        return np.stack([0.4 * dprogress, 0.12 * np.cos(40.0 * s), 0.0 * s], axis=1)
+
+
+def _turn_degrees(cyl: GeneralizedCylinder) -> np.ndarray:
+    cosine = np.einsum("ij,ij->i", cyl.tangents[1:], cyl.tangents[:-1])
+    return np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
+
+
+def test_from_kmp_keeps_a_slowly_starting_wiggling_directrix_regular():
+    kmp = SlowEndsKmp()
+    naive = GeneralizedCylinder.from_kmp(kmp, n_sections=200, sampling="phase", tangent_baseline=None)
+    assert naive.fold_levels().min() < 0.1 and _turn_degrees(naive).max() > 30.0  # the failure it fixes
+    regular = GeneralizedCylinder.from_kmp(kmp, n_sections=200)
+    assert regular.fold_levels().min() >= 1.0
+    assert _turn_degrees(regular).max() <= 15.0
+    # few sections where the mean is (nearly) at rest: the first 1 % of the length takes > 5 % of the phase
+    assert regular.phases[2] > 0.05
+    # the tube still holds points along the line within a section radius
+    line = np.stack([np.linspace(0.05, 0.35, 50), np.full(50, 0.02), np.full(50, 0.5)], axis=1)
+    assert regular.contains(line).all()

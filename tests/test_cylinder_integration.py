@@ -38,7 +38,7 @@ def test_raw_data_cylinder_rejects_a_single_demonstration(demos):
 
 
 def test_kmp_cylinder_follows_the_kmp_and_holds_the_demonstrations(kmp, demos):
-    cyl = GeneralizedCylinder.from_kmp(kmp, n_sections=200)
+    cyl = GeneralizedCylinder.from_kmp(kmp, n_sections=200, sampling="phase", tangent_baseline=None)
     phases = np.linspace(0.0, 1.0, 200)
     np.testing.assert_allclose(cyl.centers, kmp.predict_mean(phases))
     derivative = kmp.predict_mean_derivative(phases)
@@ -46,6 +46,14 @@ def test_kmp_cylinder_follows_the_kmp_and_holds_the_demonstrations(kmp, demos):
     _, positions = demos.resample(200)
     assert cyl.contains(positions.reshape(-1, 3)).mean() > 0.9
     assert cyl.section_areas()[-1] < 0.05 * cyl.section_areas().max()
+    regular = GeneralizedCylinder.from_kmp(kmp, n_sections=200)  # the default, regular construction
+    np.testing.assert_allclose(regular.centers, kmp.predict_mean(regular.phases))
+    # its end planes are normal to the chord direction there, so demo samples at rest behind the mean's
+    # start point lie beyond the start cap (measured 11.6 %); of the others nearly all are inside
+    levels = regular.levels(positions.reshape(-1, 3))
+    on_a_section = np.isfinite(levels)
+    assert on_a_section.mean() > 0.85 and (levels[on_a_section] <= 1.0).mean() > 0.97
+    assert regular.fold_levels().min() >= 1.0 > cyl.fold_levels().min()  # analytic tangents fold here
 
 
 def test_walking_along_the_kmp_cylinder_with_hints_tracks_the_phase(kmp):
@@ -69,13 +77,13 @@ def test_walking_along_the_kmp_cylinder_with_hints_tracks_the_phase(kmp):
 
 
 def test_kmp_correction_moves_the_cylinder_and_keeps_its_freedom(kmp):
-    before = GeneralizedCylinder.from_kmp(kmp, n_sections=200)
+    before = GeneralizedCylinder.from_kmp(kmp, n_sections=200, sampling="phase")
     kmp.clear_corrections()
     kmp.start_correction(0.4)
     try:
         for _ in range(100):
             kmp.apply_correction_command([0.0, 1.0, 0.0], 0.01)
-        after = GeneralizedCylinder.from_kmp(kmp, n_sections=200)
+        after = GeneralizedCylinder.from_kmp(kmp, n_sections=200, sampling="phase")
     finally:
         kmp.clear_corrections()
     moved = after.centers[80, 1] - before.centers[80, 1]

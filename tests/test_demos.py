@@ -189,7 +189,7 @@ def test_generator_is_seeded_and_realistic():
     starts = np.array([d.positions[0] for d in demos])
     ends = np.array([d.positions[-1] for d in demos])
     np.testing.assert_allclose(starts.mean(axis=0), [0.35, 0.0, 0.55], atol=0.06)
-    assert 0.05 < np.abs(starts[:, 1]).max() <= 0.151
+    assert 0.01 < np.abs(starts[:, 1]).max() <= 0.031  # starts within a few cm (wheelchair-mounted arm)
     np.testing.assert_allclose(ends, np.broadcast_to([0.6, 0.0, 0.30], ends.shape), atol=0.01)
     _, resampled = demos.resample(101)
     spread = np.linalg.norm(resampled.std(axis=0), axis=1)  # (101,) m

@@ -9,7 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sctqp.cylinder import chord_tangents, estimate_tangents, rotation_minimising_frames, unit_tangents
+from sctqp.cylinder import (
+    arc_length_phases,
+    chord_tangents,
+    estimate_tangents,
+    rotation_minimising_frames,
+    unit_tangents,
+)
 from sctqp.errors import InvalidParameterError
 
 
@@ -154,3 +160,25 @@ def test_chord_tangents_approach_the_derivative_for_short_baselines():
     line = np.outer(np.linspace(0, 1, 50) ** 2, [0.0, 3.0, 4.0])  # uneven spacing
     chords = chord_tangents(line, baseline=10.0)
     np.testing.assert_allclose(chords, np.tile([0.0, 3.0, 4.0], (50, 1)))
+
+
+def test_arc_length_phases_space_samples_evenly_along_the_curve():
+    phases = np.linspace(0.0, 1.0, 2001)
+    # moves along x with speed ~ s^2: uniform phase would crowd the samples at the slow start
+    points = np.stack([phases**3, np.zeros_like(phases), np.zeros_like(phases)], axis=1)
+    out = arc_length_phases(phases, points, 11, phase_weight=1e-6)
+    assert out[0] == 0.0 and out[-1] == 1.0 and np.all(np.diff(out) > 0.0)
+    np.testing.assert_allclose(out**3, np.linspace(0.0, 1.0, 11), atol=1e-5)  # equal lengths 0.1
+
+
+def test_arc_length_phases_axial_length_ignores_sideways_motion_and_rest():
+    phases = np.linspace(0.0, 1.0, 401)
+    x = np.clip(phases - 0.5, 0.0, None)  # at rest for s < 0.5, then along x
+    y = np.where(phases < 0.5, 0.01 * np.sin(60.0 * phases), 0.0)  # wiggles sideways while "at rest"
+    points = np.stack([x, y, np.zeros_like(x)], axis=1)
+    axis = np.broadcast_to([1.0, 0.0, 0.0], points.shape)
+    out = arc_length_phases(phases, points, 21, tangents=axis)
+    assert np.all(np.diff(out) > 0.0)
+    assert np.sum(out < 0.5) <= 2  # the 2 % share of phase puts at most a sample or two in the rest part
+    plain = arc_length_phases(phases, points, 21)
+    assert np.sum(plain < 0.5) > 5  # the plain arc length counts the wiggle as length

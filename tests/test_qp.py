@@ -277,3 +277,61 @@ def _offset(cylinder, index: int, level: float, angle: float) -> np.ndarray:
     query = cylinder.locate(cylinder.centers[index])
     whitened = level * cylinder.chi * np.array([np.cos(angle), np.sin(angle)])
     return cylinder.centers[index] + query.basis @ np.linalg.solve(query.whitening, whitened)
+
+
+@pytest.mark.parametrize("index", [30, 91, 150])
+@pytest.mark.parametrize("angle", [0.3, 2.5])
+def test_analytic_slope_matches_a_fine_difference_and_costs_no_second_query(cylinder, index, angle) -> None:
+    """The per-segment analytic slope is the derivative of the section coordinates along the tangent: a
+    forward difference over 1e-7 m (inside one segment) agrees to 1 %, and no extra locate is needed."""
+    point = _offset(cylinder, index, 0.6, angle)
+    query = cylinder.locate(point)
+    fine = CylinderRows("polytope", slope="difference", tangent_step=1e-7, end_cap=False, start_cap=False)
+    analytic = CylinderRows("polytope", end_cap=False, start_cap=False)
+    reference = np.array(fine._tangent_derivative(cylinder, query, *point.tolist()))
+    calls = []
+    original = cylinder.locate
+    cylinder.locate = lambda *args, **kwargs: calls.append(args) or original(*args, **kwargs)
+    try:
+        analytic.compute(cylinder, query, point)
+    finally:
+        del cylinder.locate
+    assert not calls
+    slope = np.array(analytic._tangent_derivative(cylinder, query, *point.tolist()))
+    assert np.linalg.norm(reference) > 0.1  # the section does move here
+    np.testing.assert_allclose(slope, reference, rtol=0.0, atol=0.01 * np.linalg.norm(reference))
+
+
+def test_slope_is_dropped_at_a_fold_and_outside_the_span(cylinder) -> None:
+    rows = CylinderRows("polytope", end_cap=False, start_cap=False)
+    point = _offset(cylinder, 90, 0.5, 1.0)
+    query = cylinder.locate(point)
+    assert rows._tangent_derivative(cylinder, query, *point.tolist()) is not None
+    rows.max_phase_jump = 1e-12  # any phase motion now counts as a jump (a fold)
+    rows.forget()
+    assert rows._tangent_derivative(cylinder, query, *point.tolist()) is None
+    behind = cylinder.centers[0] - 0.01 * cylinder.tangents[0]
+    outside = cylinder.locate(behind)
+    assert outside.region == "before_start"
+    assert rows._tangent_derivative(cylinder, outside, *behind.tolist()) is None
+
+
+def test_cap_rows_follow_a_replaced_cylinder() -> None:
+    """Cap planes are cached per cylinder: a new cylinder object gives its own end plane."""
+    near = analytic_approach_cylinder(goal=(0.6, 0.0, 0.3))
+    far = analytic_approach_cylinder(goal=(0.7, 0.0, 0.3))
+    rows = CylinderRows("polytope", n_sides=8, gain=1.0, recovery_speed=1e3, end_cap_phase=0.5)
+    for tube in (near, far, near):
+        point = tube.centers[-5]
+        rows.compute(tube, tube.locate(point), point)
+        a, b = tube.end_cap_row()
+        expected = (b - a @ point) / np.linalg.norm(a) - rows.cap_margin
+        assert rows.upper[8] == pytest.approx(expected, abs=1e-12)
+        np.testing.assert_allclose(rows.directions[8], a / np.linalg.norm(a), atol=1e-12)
+        rows.compute(tube, tube.locate(tube.centers[60]), tube.centers[60])  # mid-span: padded
+        assert rows.upper[8] == PAD_UPPER and not rows.directions[8].any()
+
+
+def test_invalid_slope_method_raises() -> None:
+    with pytest.raises(InvalidParameterError, match="slope"):
+        CylinderRows("polytope", slope="secant")

@@ -1,12 +1,20 @@
-"""Skill: KMP + cylinder, and the correction mode that deforms the cylinder through the null-space term."""
+"""Skill: KMP + cylinder, and the correction mode that deforms the cylinder through the null-space term.
+
+Also pins the regularity of the learned tube on the bundled demos (no folds, smoothly turning section
+frames, demonstrations inside) so that it cannot silently regress.
+"""
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import pytest
 
+from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import load_example_demonstrations
 from sctqp.errors import InvalidParameterError
+from sctqp.learning import KMP
 from sctqp.skill import Skill
 
 
@@ -15,47 +23,138 @@ def learned_skill() -> Skill:
     return Skill.learn(load_example_demonstrations(), rng=np.random.default_rng(0), n_sections=120)
 
 
+@pytest.fixture(scope="module")
+def bundled_skill() -> Skill:
+    """The configuration the brief measures: default 200 sections on the bundled demos."""
+    return Skill.learn(load_example_demonstrations(), rng=np.random.default_rng(0))
+
+
+def _frame_turn_degrees(cylinder: GeneralizedCylinder) -> np.ndarray:
+    """(M - 1,) rotation angle between neighbouring section frames [t, e1, e2], degrees."""
+    frames = np.concatenate([cylinder.tangents[:, :, None], cylinder.bases], axis=2)  # (M, 3, 3)
+    relative = np.einsum("nji,njk->nik", frames[:-1], frames[1:])  # R_i^T R_{i+1}
+    cosine = 0.5 * (np.trace(relative, axis1=1, axis2=2) - 1.0)
+    return np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
+
+
 def test_cylinder_follows_the_kmp_mean(learned_skill: Skill) -> None:
     mean = learned_skill.kmp.predict_mean(learned_skill.phases)
     np.testing.assert_allclose(learned_skill.cylinder.centers, mean, atol=1e-12)
+    phases = learned_skill.phases
+    assert phases[0] == 0.0 and phases[-1] == 1.0 and np.all(np.diff(phases) > 0.0)
+
+
+def test_skill_builds_the_from_kmp_cylinder(learned_skill: Skill) -> None:
+    """One code path: the skill's cylinder is GeneralizedCylinder.from_kmp of its KMP."""
+    direct = GeneralizedCylinder.from_kmp(learned_skill.kmp, n_sections=120)
+    for name in ("phases", "centers", "tangents", "bases", "whitenings"):
+        np.testing.assert_array_equal(getattr(learned_skill.cylinder, name), getattr(direct, name))
+
+
+def test_sections_are_spaced_in_axial_arc_length_so_slow_ends_get_few(bundled_skill: Skill) -> None:
+    cylinder = bundled_skill.cylinder
+    # axial spacing: how far each section plane is ahead of the previous one along their mean normal
+    axis = cylinder.tangents[:-1] + cylinder.tangents[1:]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    spacing = np.einsum("ij,ij->i", np.diff(cylinder.centers, axis=0), axis)
+    # 98 % of the measure is axial arc length: the planes advance evenly (measured 1.74 .. 1.94 mm) ...
+    assert spacing.min() > 0.0 and np.ptp(spacing) < 0.2 * spacing.mean()
+    # ... while the phase steps are far from uniform: the near-stationary start gets wide phase steps
+    steps = np.diff(cylinder.phases)
+    assert steps[0] > 2.0 / (cylinder.n_sections - 1) and steps.max() > 5.0 * steps.min()
+
+
+def test_bundled_tube_does_not_fold_and_its_frames_turn_smoothly(bundled_skill: Skill) -> None:
+    cylinder = bundled_skill.cylinder
+    assert cylinder.fold_levels().min() >= 1.0
+    assert _frame_turn_degrees(cylinder).max() <= 15.0
+
+
+def test_bundled_tube_holds_the_demonstrations(bundled_skill: Skill) -> None:
+    demos = load_example_demonstrations()
+    points = np.concatenate([d.positions for d in demos])
+    levels = bundled_skill.cylinder.levels(points)
+    on_a_section = np.isfinite(levels)  # excludes samples behind the start cap or beyond the end cap
+    assert on_a_section.mean() > 0.97
+    # a 95 % section ellipse: most samples inside (measured 0.928; 2 of the 8 demos leave it mid-way)
+    assert (levels[on_a_section] <= 1.0).mean() > 0.92
+    assert np.median(levels[on_a_section]) < 0.6
+
+
+def test_covariance_reproduction_on_the_bundled_demos(bundled_skill: Skill) -> None:
+    error = bundled_skill.kmp.covariance_reproduction_error()
+    assert np.median(error) < 0.076 and error.max() < 0.46  # the figures before the regular-tube rework
+
+
+def test_tube_stays_regular_after_a_correction(bundled_skill: Skill) -> None:
+    skill = Skill(bundled_skill.kmp.copy())
+    skill.begin_correction(0.5)
+    for _ in range(50):  # 0.5 s of full deflection sideways
+        skill.correct(np.array([0.0, 1.0, 0.0]), 0.01)
+    skill.end_correction()
+    assert np.abs(skill.directrix_displacement()).max() > 0.01
+    assert skill.cylinder.fold_levels().min() >= 1.0
+    assert _frame_turn_degrees(skill.cylinder).max() <= 15.0
+
+
+@pytest.mark.slow
+def test_cylinder_rebuild_after_a_correction_is_fast() -> None:
+    kmp = KMP.fit(load_example_demonstrations(), n_phases=200, rng=np.random.default_rng(0))
+    skill = Skill(kmp, n_sections=200)
+    skill.begin_correction(0.4)
+    durations = []
+    for _ in range(60):
+        start = time.perf_counter()
+        skill.correct(np.array([0.3, 0.5, -0.2]), 0.01)
+        durations.append(time.perf_counter() - start)
+    assert np.median(durations) < 2e-3
 
 
 def test_correction_moves_the_directrix_in_the_commanded_direction_and_keeps_the_covariance() -> None:
     skill = Skill.learn(load_example_demonstrations(), rng=np.random.default_rng(0), n_sections=120)
-    covariance_before = skill.kmp.predict_covariance(skill.phases)
-    s_hat = float(skill.phases[48])  # a section phase, about 0.4
+    grid = np.linspace(0.0, 1.0, 120)
+    covariance_before = skill.kmp.predict_covariance(grid)
+    s_hat = 0.4
     skill.begin_correction(s_hat)
     assert skill.correcting
     for _ in range(100):  # 1 s of full deflection along +z at 100 Hz
         skill.correct(np.array([0.0, 0.0, 1.0]), 0.01)
     skill.end_correction()
     assert not skill.correcting
-    displacement = skill.directrix_displacement()
-    at_hat = displacement[48]
     # eq. (2): the displacement at s_hat is P(s_hat, s_hat) alpha integral(u)
+    at_hat = skill.kmp.predict_mean([s_hat])[0] - skill.kmp.predict_mean_without_corrections([s_hat])[0]
     projector = skill.kmp.correction_projector([s_hat], s_hat)[0]
     expected = projector @ (skill.kmp.correction_gain * np.array([0.0, 0.0, 1.0]))
     np.testing.assert_allclose(at_hat, expected, rtol=1e-6, atol=1e-9)
     assert at_hat[2] > 1e-3  # at least a millimetre up after 1 s
     assert abs(at_hat[2]) > 3 * max(abs(at_hat[0]), abs(at_hat[1]))
+    # the cylinder follows the deformed mean; its displacement is measured at its own section phases
+    displacement = skill.directrix_displacement()
+    np.testing.assert_allclose(
+        skill.cylinder.centers - displacement, skill.kmp.predict_mean_without_corrections(skill.phases)
+    )
     # local: far from s_hat and at the goal (where the demonstrations agree) the directrix barely moves
     norms = np.linalg.norm(displacement, axis=1)
     assert norms[-1] < 0.05 * norms.max()
-    np.testing.assert_allclose(skill.kmp.predict_covariance(skill.phases), covariance_before, atol=1e-15)
+    np.testing.assert_allclose(skill.kmp.predict_covariance(grid), covariance_before, atol=1e-15)
 
 
-def test_section_velocity_is_the_centre_motion_of_the_last_step(learned_skill: Skill) -> None:
+def test_section_velocity_is_the_mean_motion_of_the_last_step(learned_skill: Skill) -> None:
     skill = learned_skill
     skill.reset_corrections()
+    np.testing.assert_array_equal(skill.section_velocity(0.3, 0.02), np.zeros(3))
     skill.begin_correction(0.3)
-    before = skill.cylinder.centers.copy()
+    probe = np.array([0.25, 0.3, 0.6])
+    before = skill.kmp.predict_mean(probe)
     skill.correct(np.array([1.0, 0.0, 0.0]), 0.02)
-    index = int(round(0.3 * (len(skill.phases) - 1)))
-    expected = (skill.cylinder.centers[index] - before[index]) / 0.02
-    np.testing.assert_allclose(skill.section_velocity(skill.phases[index], 0.02), expected, rtol=1e-9)
+    expected = (skill.kmp.predict_mean(probe) - before) / 0.02
+    for k, s in enumerate(probe):
+        np.testing.assert_allclose(skill.section_velocity(float(s), 0.02), expected[k], rtol=1e-9, atol=1e-12)
+    assert np.linalg.norm(expected[1]) > 0.1 * skill.kmp.correction_speed  # a real motion, not ~0
     skill.end_correction()
     restored = skill.reset_corrections()
     np.testing.assert_allclose(restored.centers, skill.original_cylinder.centers)
+    np.testing.assert_array_equal(skill.section_velocity(0.3, 0.02), np.zeros(3))
 
 
 def test_bad_correction_inputs_raise(learned_skill: Skill) -> None:

@@ -66,9 +66,15 @@ def test_pick_template_switches_to_lift_at_the_goal_and_lifts(approach_skill: Sk
     assert [(c.source, c.target) for c in supervisor.changes] == [("approach", "lift")]
     switch = int(round(supervisor.changes[0].time / rollout.control_period))
     assert np.linalg.norm(rollout.ee_position[switch] - goal) < 0.015
-    # after the switch the arm goes up the lift skill and ends near its top, inside its cylinder
+    # inside the approach cylinder until the switch
+    assert np.nanmax(rollout.level[:switch]) <= LEVEL_TOLERANCE
+    # the lift cylinder starts narrower than the approach one ends: a point inside the approach tube may be
+    # outside the lift tube; the controller then recovers at the bounded recovery speed, within 0.5 s
+    recovered = switch + int(0.5 / rollout.control_period)
+    assert np.nanmax(rollout.level[recovered:]) <= LEVEL_TOLERANCE
+    assert rollout.ee_speed()[switch:].max() < 0.25  # ISO 10218 reduced speed, recovery included
+    # after the switch the arm goes up the lift skill and ends near its top
     assert rollout.ee_position[-1, 2] > goal[2] + 0.1
-    assert np.nanmax(rollout.level) <= LEVEL_TOLERANCE
     assert setup.arm.data.ctrl[setup.arm._gripper_id] == 0.0  # the gripper was closed on entering "lift"
     assert not setup.arm.data.warning.number.any()
 

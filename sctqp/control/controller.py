@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from sctqp.control.constraints.cylinder_rows import PAD_UPPER, CylinderRows, RowMode
+from sctqp.control.constraints.cylinder_rows import PAD_UPPER, SLOPE_METHODS, CylinderRows, RowMode
 from sctqp.control.constraints.joint_limits import JointVelocityBox
 from sctqp.control.input_mapping import AngularVelocityMapping, LinearVelocityMapping
 from sctqp.control.qp import QPOutcome, QPSettings, TickQP
@@ -42,8 +42,10 @@ class ControllerConfig:
     dt: control period (s). row_mode: "polytope" (inscribed n-gon, ``n_sides`` rows) or "barrier" (one row).
     row_gain: rate (1/s) at which the distance to the wall may close (<= 1/dt). recovery_speed: m/s back
     inside when outside. end_cap / end_cap_phase, start_cap / start_cap_phase, cap_margin (m): the cap
-    planes of the span (see ``constraints.cylinder_rows``). tangent_step (m or None): forward-difference step
-    for the rows' dependence on the moving section (one extra cylinder query per tick; None disables).
+    planes of the span (see ``constraints.cylinder_rows``). tangent_step (m or None): None disables the rows'
+    dependence on the moving section; otherwise the scale of its fold test (and the forward-difference step of
+    slope_method "difference"). slope_method: "analytic" (per-segment derivative, no extra cylinder query) or
+    "difference" (one extra cylinder query per tick).
     wall_margin (level units in [0, 1)): the rows keep the level below 1 - wall_margin.
     slope_reuse_distance (m): reuse the tangential slope while p stays this close to its probe (0: never).
     linear_weight, angular_weight: task weights. damping, singular_damping, manipulability_threshold (m^3):
@@ -63,6 +65,7 @@ class ControllerConfig:
     start_cap_phase: float = 0.1
     cap_margin: float = 0.002
     tangent_step: float | None = 0.0002
+    slope_method: str = "analytic"
     wall_margin: float = 0.0
     slope_reuse_distance: float = 0.0
     linear_weight: float = 1.0
@@ -132,6 +135,11 @@ class ControllerConfig:
                 f"ControllerConfig.tangent_step must be > 0 m or None, got {self.tangent_step}"
             )
         positive("slope_reuse_distance", allow_zero=True)
+        if self.slope_method not in SLOPE_METHODS:
+            raise InvalidParameterError(
+                f"ControllerConfig.slope_method must be one of {list(SLOPE_METHODS)}, "
+                f"got {self.slope_method!r}"
+            )
         if not (math.isfinite(self.wall_margin) and 0.0 <= self.wall_margin < 1.0):
             raise InvalidParameterError(
                 f"ControllerConfig.wall_margin must be in [0, 1), got {self.wall_margin}"
@@ -186,6 +194,7 @@ class SharedController:
             tangent_step=cfg.tangent_step,
             wall_margin=cfg.wall_margin,
             slope_reuse_distance=cfg.slope_reuse_distance,
+            slope=cfg.slope_method,
         )
         self.qp = TickQP(nv + 1, self.rows.n_rows, cfg.qp)
         self.rows.upper = self.qp.u  # the rows write their bounds straight into the QP
@@ -199,6 +208,9 @@ class SharedController:
         self._extended_weighted = np.zeros((6 + nv, nv))
         self._extended_weighted[6:][np.diag_indices(nv)] = cfg.posture_weight * cfg.posture_gain
         self._weighted_jacobian = self._extended_weighted[:6]
+        self._extended_weighted_t = self._extended_weighted.T  # a view: follows the weighted Jacobian
+        self._posture_weight = float(cfg.posture_weight)
+        self._q_shape = (nv,)
         self._extended_target = np.zeros(6 + nv)
         self._twist = self._extended_target[:6]
         self._posture_error = self._extended_target[6:]
@@ -313,12 +325,13 @@ class SharedController:
     def _step(self, q: Any, command: Any, command_time: float, now: float) -> StepResult:
         nv = self.nv
         cfg = self.config
-        if not isinstance(q, np.ndarray) or q.dtype != np.float64:
+        if type(q) is not np.ndarray or q.dtype != np.float64:
             q = np.asarray(q, dtype=np.float64)
-        if q.shape != (nv,) or not math.isfinite(float(q.sum())):
+        if q.shape != self._q_shape or not math.isfinite(float(q.sum())):
             return self._stop(ControlStatus.INVALID_STATE, f"q must be a finite ({nv},) array, got {q!r}")
         p, rotation, jacobian = self.robot.kinematics(q)
-        query = self.cylinder.locate(p, self.phase_hint)
+        cylinder = self.cylinder
+        query = cylinder.locate(p, self.phase_hint)
         level = float(query.level)
         phase = float(query.phase)
         if not (math.isfinite(level) and math.isfinite(phase)):
@@ -328,11 +341,12 @@ class SharedController:
         self._last_kinematics = (p, jacobian)
 
         # desired twist
-        try:
-            command_time = float(command_time)
-            now = float(now)
-        except (TypeError, ValueError):
-            command_time = now = float("nan")  # an unreadable timestamp counts as stale
+        if type(command_time) is not float or type(now) is not float:
+            try:
+                command_time = float(command_time)
+                now = float(now)
+            except (TypeError, ValueError):
+                command_time = now = math.nan  # an unreadable timestamp counts as stale
         mapping = self.mapping
         input_status = mapping.desired_twist(
             command,
@@ -360,20 +374,67 @@ class SharedController:
         if manipulability < w0:
             ratio = 1.0 - manipulability / w0
             rho += cfg.singular_damping * ratio * ratio
-        self._h_diagonal += rho + cfg.posture_weight
+        self._h_diagonal += rho + self._posture_weight
         np.subtract(self.q_home, q, out=self._posture_error)
         g_task = self._g_task
-        np.dot(self._extended_weighted.T, self._extended_target, out=g_task)
+        np.matmul(self._extended_weighted_t, self._extended_target, out=g_task)
         np.negative(g_task, out=g_task)
 
         # constraints
         rows = self.rows
-        rows.compute(self.cylinder, query, p, self.section_velocity)
+        rows.compute(cylinder, query, p, self.section_velocity)
         np.matmul(rows.directions, jp, out=self._c_task)
         self.joint_box.compute(q, self._l_box_v, self._u_box_v)
 
         outcome = qp.solve()
+        if outcome is not QPOutcome.SOLVED:
+            diag = self._diagnostics(query, phase, level, p, manipulability, rho)
+            if outcome is QPOutcome.NON_FINITE_INPUT:
+                if not (math.isfinite(float(jacobian.sum())) and math.isfinite(float(p.sum()))):
+                    return self._stop(
+                        ControlStatus.INVALID_STATE, "kinematics returned non-finite values", diag
+                    )
+            return self._stop(ControlStatus.QP_FAILED, f"QP {outcome.value} ({qp.solver_status})", diag)
+        velocity = qp.x[:nv].copy()
+        slack = float(qp.x[nv])
+        predicted = np.empty(3)
+        np.matmul(jp, velocity, out=predicted)
+        # rows at their bound (padded rows have C x - u of about -1e20)
+        active = 0
+        for excess in qp.row_excess.tolist():
+            if excess > -1e-6:
+                active += 1
+        if input_status is InputStatus.OK:
+            status = ControlStatus.SLACK_ACTIVE if slack > 1e-7 else ControlStatus.OK
+        elif input_status is InputStatus.INVALID:
+            status = ControlStatus.INVALID_INPUT
+        else:
+            status = ControlStatus.STALE_INPUT
+        twist = self._twist.copy()
         diag = StepDiagnostics(
+            phase,
+            float(query.margin),
+            level,
+            slack,
+            active,
+            qp.iterations,
+            qp.solve_time_s,
+            twist[:3],
+            twist[3:],
+            predicted,
+            p,  # kinematics returns fresh arrays (RobotModel.kinematics), safe to hand out
+            manipulability,
+            rho,
+            qp.solver_status,
+        )
+        return StepResult(velocity, status, diag)
+
+    def _diagnostics(
+        self, query: Any, phase: float, level: float, p: Any, manipulability: float, rho: float
+    ) -> StepDiagnostics:
+        """Diagnostics of a tick whose QP answer is not used (no slack, velocity or active rows)."""
+        qp = self.qp
+        return StepDiagnostics(
             phase=phase,
             margin=float(query.margin),
             level=level,
@@ -386,35 +447,6 @@ class SharedController:
             damping=rho,
             qp_status=qp.solver_status,
         )
-        if outcome is not QPOutcome.SOLVED:
-            if outcome is QPOutcome.NON_FINITE_INPUT:
-                if not (math.isfinite(float(jacobian.sum())) and math.isfinite(float(p.sum()))):
-                    return self._stop(
-                        ControlStatus.INVALID_STATE, "kinematics returned non-finite values", diag
-                    )
-            return self._stop(ControlStatus.QP_FAILED, f"QP {outcome.value} ({qp.solver_status})", diag)
-        x = qp.x
-        velocity = x[:nv].copy()
-        slack = float(x[nv])
-        diag.slack = slack
-        np.matmul(jp, velocity, out=self._predicted)
-        diag.predicted_linear_velocity = self._predicted.copy()
-        active = 0
-        row_values = qp.row_values[: rows.n_rows].tolist()
-        row_upper = rows.upper.tolist()
-        for k in range(rows.n_rows):
-            if row_upper[k] < PAD_UPPER and row_values[k] - row_upper[k] > -1e-6:
-                active += 1
-        diag.active_rows = active
-        if input_status is InputStatus.INVALID:
-            status = ControlStatus.INVALID_INPUT
-        elif input_status is InputStatus.STALE:
-            status = ControlStatus.STALE_INPUT
-        elif slack > 1e-7:
-            status = ControlStatus.SLACK_ACTIVE
-        else:
-            status = ControlStatus.OK
-        return StepResult(velocity=velocity, status=status, diagnostics=diag)
 
 
 def _det3(m: np.ndarray) -> float:

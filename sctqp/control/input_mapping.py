@@ -42,6 +42,21 @@ def rotation_log(rotation: np.ndarray) -> tuple[float, float, float]:
     Robust near 0 and near pi. Cheaper than array-returning alternatives for a single 3x3 matrix.
     """
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rotation, dtype=np.float64).tolist()
+    return _rotation_log_entries(r00, r01, r02, r10, r11, r12, r20, r21, r22)
+
+
+def _rotation_log_entries(
+    r00: float,
+    r01: float,
+    r02: float,
+    r10: float,
+    r11: float,
+    r12: float,
+    r20: float,
+    r21: float,
+    r22: float,
+) -> tuple[float, float, float]:
+    """:func:`rotation_log` of the matrix with these entries (row-major), Python floats."""
     cos_angle = 0.5 * (r00 + r11 + r22 - 1.0)
     cos_angle = min(1.0, max(-1.0, cos_angle))
     sx = 0.5 * (r21 - r12)
@@ -94,6 +109,7 @@ class _CommandConditioner:
         self.deadzone = float(deadzone)
         self.timeout = float(timeout)
         self.stop_time = float(stop_time)
+        self._deadzone_scale = 1.0 / (1.0 - self.deadzone)
         self.last_fresh = np.zeros(6)  # last fresh desired (linear, angular), world frame
 
     def condition(self, command: object) -> tuple[float, float, float] | None:
@@ -105,23 +121,32 @@ class _CommandConditioner:
                 return None
         if command.shape != (3,):
             return None
-        try:
-            c0, c1, c2 = (float(c) for c in command.tolist())
-        except (TypeError, ValueError):
-            return None
+        if command.dtype == np.float64:
+            c0, c1, c2 = command.tolist()
+        else:
+            try:
+                c0, c1, c2 = (float(c) for c in command.tolist())
+            except (TypeError, ValueError):
+                return None
         if not (math.isfinite(c0) and math.isfinite(c1) and math.isfinite(c2)):
             return None
         dz = self.deadzone
-        scale = 1.0 / (1.0 - dz)
-        out = []
-        for c in (c0, c1, c2):
-            c = min(1.0, max(-1.0, c))
-            mag = abs(c) - dz
-            out.append(math.copysign(mag * scale, c) if mag > 0.0 else 0.0)
-        norm = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
-        if norm > 1.0:
-            return out[0] / norm, out[1] / norm, out[2] / norm
-        return out[0], out[1], out[2]
+        scale = self._deadzone_scale
+        # clip to [-1, 1], then the deadzone (continuous at dz), per axis
+        c0 = 1.0 if c0 > 1.0 else (-1.0 if c0 < -1.0 else c0)
+        c1 = 1.0 if c1 > 1.0 else (-1.0 if c1 < -1.0 else c1)
+        c2 = 1.0 if c2 > 1.0 else (-1.0 if c2 < -1.0 else c2)
+        m0 = abs(c0) - dz
+        m1 = abs(c1) - dz
+        m2 = abs(c2) - dz
+        o0 = math.copysign(m0 * scale, c0) if m0 > 0.0 else 0.0
+        o1 = math.copysign(m1 * scale, c1) if m1 > 0.0 else 0.0
+        o2 = math.copysign(m2 * scale, c2) if m2 > 0.0 else 0.0
+        norm_sq = o0 * o0 + o1 * o1 + o2 * o2
+        if norm_sq > 1.0:
+            norm = math.sqrt(norm_sq)
+            return o0 / norm, o1 / norm, o2 / norm
+        return o0, o1, o2
 
     def stale_factor(self, command_time: float, now: float) -> float | None:
         """None if fresh; else the remaining fraction in [0, 1] of the last fresh velocity."""
@@ -171,7 +196,8 @@ class LinearVelocityMapping:
             self.set_reference_rotation(reference_rotation)
         elif orientation == "reference":
             raise InvalidParameterError("orientation='reference' needs reference_rotation (3, 3)")
-        self._error_rotation = np.zeros((3, 3))
+        self._reference_source: np.ndarray | None = None  # the array _reference_entries was read from
+        self._reference_entries: list[list[float]] = []
 
     @property
     def max_speed(self) -> float:
@@ -191,6 +217,7 @@ class LinearVelocityMapping:
             )
         if np.abs(rotation @ rotation.T - np.eye(3)).max() > 1e-6 or np.linalg.det(rotation) < 0.0:
             raise InvalidParameterError("reference rotation must be orthonormal with determinant +1")
+        rotation.flags.writeable = False  # its entries are cached per array: replace it, never edit it
         self.reference_rotation = rotation
 
     def reset_orientation(self) -> None:
@@ -264,10 +291,27 @@ class LinearVelocityMapping:
             angular_out.fill(0.0)
             return
         if self.reference_rotation is None:
-            self.reference_rotation = np.array(rotation, dtype=np.float64)
-        err = self._error_rotation
-        np.matmul(self.reference_rotation, rotation.T, out=err)
-        ex, ey, ez = rotation_log(err)
+            captured = np.array(rotation, dtype=np.float64)
+            captured.flags.writeable = False  # its entries are cached per array: replace it, never edit it
+            self.reference_rotation = captured
+        reference = self.reference_rotation
+        if reference is not self._reference_source:  # the held or followed orientation changed
+            self._reference_source = reference
+            self._reference_entries = reference.tolist()
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = self._reference_entries
+        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = rotation.tolist()
+        # error rotation R_ref R^T, entry (i, j) = row i of R_ref . row j of R
+        ex, ey, ez = _rotation_log_entries(
+            a00 * b00 + a01 * b01 + a02 * b02,
+            a00 * b10 + a01 * b11 + a02 * b12,
+            a00 * b20 + a01 * b21 + a02 * b22,
+            a10 * b00 + a11 * b01 + a12 * b02,
+            a10 * b10 + a11 * b11 + a12 * b12,
+            a10 * b20 + a11 * b21 + a12 * b22,
+            a20 * b00 + a21 * b01 + a22 * b02,
+            a20 * b10 + a21 * b11 + a22 * b12,
+            a20 * b20 + a21 * b21 + a22 * b22,
+        )
         k = self.orientation_gain
         wx, wy, wz = k * ex, k * ey, k * ez
         norm = math.sqrt(wx * wx + wy * wy + wz * wz)

@@ -78,7 +78,8 @@ class TickQP:
     Write the problem into the attributes, then call :meth:`solve`. ``x`` (n,) holds the accepted answer
     (clipped into the box); it is only meaningful when ``solve`` returned ``QPOutcome.SOLVED``.
     ``l`` (row lower bounds) is sent to proxsuite at the first solve only: keep it constant (-1e20 default).
-    ``row_values`` (n_in + n,) holds [C x; x] of the last checked answer (before clipping).
+    ``row_values`` (n_in + n,) holds [C x; x] of the last checked answer (before clipping), ``row_excess``
+    (n_in,) its C x - u (>= -tol: the row is at its bound).
     """
 
     def __init__(self, n: int, n_in: int, settings: QPSettings | None = None) -> None:
@@ -114,6 +115,7 @@ class TickQP:
         self.u_box.fill(1.0)
         self.row_values = np.zeros(n_in + n)  # [C x; x] of the last answer
         self._excess = np.zeros(n_in + 2 * n)
+        self.row_excess = self._excess[:n_in]  # C x - u of the last checked answer (n_in,)
         self._tolerance = self.settings.feasibility_tolerance
         self.x = np.zeros(n)
         self._qp = proxsuite.proxqp.dense.QP(n, 0, n_in, True)
@@ -156,8 +158,9 @@ class TickQP:
                 qp.init(self.H, self.g, None, None, self.C, self.l, self.u, self.l_box, self.u_box)
                 self._initialised = True
             else:
-                # l (the rows' lower bounds) is constant: None leaves it as it is
-                qp.update(self.H, self.g, None, None, self.C, None, self.u, self.l_box, self.u_box)
+                # l (the rows' lower bounds) is constant: left out, it stays as it is (keywords measured
+                # about 1 us faster than positional None placeholders)
+                qp.update(H=self.H, g=self.g, C=self.C, u=self.u, l_box=self.l_box, u_box=self.u_box)
             qp.solve()
         except Exception as error:  # proxsuite raising is a solver failure, not a crash of the tick
             self._status_text = f"EXCEPTION: {error}"
@@ -187,8 +190,9 @@ class TickQP:
             if not math.isfinite(violation):
                 return QPOutcome.NON_FINITE_OUTPUT
             return QPOutcome.CONSTRAINT_VIOLATION
-        np.minimum(x, self.u_box, out=x)
-        np.maximum(x, self.l_box, out=x)
+        if violation > 0.0:  # otherwise x is inside the box already
+            np.minimum(x, self.u_box, out=x)
+            np.maximum(x, self.l_box, out=x)
         return QPOutcome.SOLVED
 
     @property

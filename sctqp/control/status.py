@@ -35,7 +35,7 @@ class InputStatus(enum.Enum):
     STALE = "stale"
 
 
-@dataclass
+@dataclass(slots=True)
 class StepDiagnostics:
     """What one tick saw and decided (all SI units).
 
@@ -46,6 +46,8 @@ class StepDiagnostics:
     desired_linear_velocity / predicted_linear_velocity: (3,) m/s, world frame (J_p v for the predicted);
     desired_angular_velocity: (3,) rad/s; ee_position: (3,) m; manipulability: sqrt(det(J_p J_p^T));
     damping: the rho used; qp_status: proxsuite status name.
+
+    The controller builds one per tick with positional arguments (cheaper): keep the field order.
     """
 
     phase: float = float("nan")
@@ -65,7 +67,7 @@ class StepDiagnostics:
     message: str = ""
 
 
-@dataclass
+@dataclass(slots=True)
 class StepResult:
     """Result of :meth:`SharedController.step`: joint velocity (nv,) rad/s, status, diagnostics."""
 

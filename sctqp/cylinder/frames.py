@@ -21,7 +21,13 @@ import numpy as np
 
 from sctqp.errors import InvalidParameterError
 
-__all__ = ["chord_tangents", "estimate_tangents", "rotation_minimising_frames", "unit_tangents"]
+__all__ = [
+    "arc_length_phases",
+    "chord_tangents",
+    "estimate_tangents",
+    "rotation_minimising_frames",
+    "unit_tangents",
+]
 
 _DEGENERATE = 1e-24  # squared length below which a reflection vector counts as zero (unit-tangent scale)
 
@@ -42,7 +48,60 @@ def estimate_tangents(phases: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.gradient(points, phases, axis=0, edge_order=2)
 
 
-def chord_tangents(points: np.ndarray, baseline: float) -> np.ndarray:
+def arc_length_phases(
+    phases: np.ndarray,
+    points: np.ndarray,
+    n_samples: int,
+    *,
+    tangents: np.ndarray | None = None,
+    phase_weight: float = 0.02,
+) -> np.ndarray:
+    """Phases (n_samples,) spaced uniformly in (axial) arc length along the polyline through `points`.
+
+    The measure made uniform is (1 - w) sigma(s) / sigma(s_M) + w (s - s_0) / (s_M - s_0), with w =
+    `phase_weight` and sigma the polyline's arc length or, with `tangents`, its axial length: each step
+    x_{i+1} - x_i counts only with its component along the mean of the unit tangents at its ends (and not
+    at all when that is negative), so sideways wiggles of the curve, which do not advance the section
+    planes, do not attract samples either. The small share of uniform phase keeps the measure strictly
+    increasing where the curve does not move, so the returned phases are strictly increasing, start at
+    phases[0] and end at phases[-1]. Where the curve moves slowly (a regression mean near the rest poses at
+    the start and the end of a motion) the samples thin out; where it moves fast they crowd.
+
+    Args:
+        phases: (M,) strictly increasing phases of `points`, M >= 2.
+        points: (M, 3) samples of the curve, m; dense enough that the polyline resolves it.
+        n_samples: number of phases returned, >= 2.
+        tangents: optional (M, 3) tangent directions at `points` (any positive length).
+        phase_weight: w in (0, 1].
+
+    Returns:
+        (n_samples,) phases, interpolated linearly in the measure between the given phases.
+    """
+    step = np.diff(points, axis=0)
+    if tangents is None:
+        lengths = np.sqrt(np.einsum("ij,ij->i", step, step))
+    else:
+        norms = np.linalg.norm(tangents, axis=1, keepdims=True)
+        unit = tangents / np.where(norms > 0.0, norms, 1.0)
+        axis = unit[:-1] + unit[1:]
+        axis_norm = np.linalg.norm(axis, axis=1)
+        along = np.einsum("ij,ij->i", step, axis) / np.where(axis_norm > 0.0, axis_norm, 1.0)
+        lengths = np.maximum(along, 0.0)
+    arc = np.concatenate([[0.0], np.cumsum(lengths)])
+    span = float(phases[-1] - phases[0])
+    uniform = (phases - phases[0]) / span
+    measure = phase_weight * uniform
+    if arc[-1] > 0.0:
+        measure += (1.0 - phase_weight) / arc[-1] * arc
+    else:
+        measure = uniform
+    targets = np.linspace(0.0, float(measure[-1]), n_samples)
+    out = np.interp(targets, measure, phases)
+    out[0], out[-1] = phases[0], phases[-1]
+    return out
+
+
+def chord_tangents(points: np.ndarray, baseline: float | np.ndarray) -> np.ndarray:
     """Tangent directions from chords spanning `baseline` metres of arc length, centred on each sample.
 
     t_i is the direction of x(sigma_i + baseline / 2) - x(sigma_i - baseline / 2) on the polyline through
@@ -52,7 +111,7 @@ def chord_tangents(points: np.ndarray, baseline: float) -> np.ndarray:
 
     Args:
         points: (M, 3), m.
-        baseline: chord length, m, > 0.
+        baseline: chord length, m, > 0: one value, or (M,) one per sample (a local baseline).
 
     Returns:
         (M, 3) chord vectors (not normalised; zero if the curve does not move).

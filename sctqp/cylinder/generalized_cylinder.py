@@ -22,6 +22,24 @@ section planes cross inside the wall and a point can lie on several of them. `lo
 nearest the phase hint (continuity) or, without a hint, the one with the lowest level. `fold_levels()` tells
 where this happens; `tangent_baseline` (chord tangents over an arc length) removes folds caused by short
 wiggles.
+
+Regular tubes (`from_kmp`, the construction a Skill uses). Demonstrations start and stop at rest, so with a
+time-based phase a regression mean barely moves near s = 0 and s = 1 and wiggles there by a few mm (GMR
+noise); sections on equally spaced phases then crowd there (sub-millimetre apart) and their analytic
+tangents turn by up to ~100 degrees between neighbours: the tube folds. `from_kmp` therefore (1) spaces the
+sections uniformly in axial arc length of the mean (the progress along the smoothed tangent, so sideways
+wiggles do not count; :func:`arc_length_phases`); they keep their KMP phase as label (`locate` bisects the
+non-uniform grid, as fast as the uniform one: 6.8 us per hinted query on the bundled skill), so
+near-stationary stretches get few sections; and (2) takes chord tangents over a local arc-length baseline
+proportional to the section's in-plane size, so no directrix feature shorter than the tube is wide can turn
+the planes (a chord of length b turns by roughly at most 2 / b rad per metre of arc, so neighbouring planes
+cross roughly b / 2 or more from the directrix). Where a wide section meets a real bend, something has to
+give: longer chords keep the planes apart but tilt them against the local direction of the mean. Both steps
+depend only on the mean and the covariance, so they hold for any KMP, including recorded demonstrations that
+start at rest. Measured on the bundled demos (200
+sections): no section pair folds (minimum fold level 1.11; equally spaced phases with analytic tangents:
+77 of 199 pairs fold, minimum 0.02; arc-length spacing with analytic tangents: 30) and neighbouring
+section frames turn by at most 3.3 degrees (before: 23 degrees).
 """
 
 from __future__ import annotations
@@ -35,6 +53,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sctqp.cylinder.frames import (
+    arc_length_phases,
     chord_tangents,
     estimate_tangents,
     rotation_minimising_frames,
@@ -45,6 +64,13 @@ from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
 __all__ = ["GeneralizedCylinder", "SectionQuery", "chi_from_confidence"]
 
 Region = Literal["inside_span", "before_start", "after_end"]
+
+#: from_kmp's default chord baseline, in units of the local in-plane section size chi sqrt(tr C - t^T C t)
+#: (see the module docstring, "Regular tubes"). Measured (200 sections; bundled approach skill / the lift
+#: skill learned from make_lift_demonstrations at its goal): 1.0 / 1.25 / 1.5 / 2.0 give the minimum fold
+#: level 0.95 / 1.01 / 1.11 / 1.81 and 0.27 / 0.43 / 1.08 / 1.93, and 93.8 / 93.7 / 92.8 / 89.9 % of the
+#: bundled demonstration samples on a section inside it: longer chords tilt the planes on bends.
+SECTION_BASELINE_FACTOR = 1.5
 
 
 def chi_from_confidence(confidence: float) -> float:
@@ -267,24 +293,72 @@ class GeneralizedCylinder:
         n_sections: int = 200,
         confidence: float = 0.95,
         chi: float | None = None,
-        tangent_baseline: float | None = None,
+        tangent_baseline: float | Literal["section_radius"] | None = "section_radius",
+        sampling: Literal["arc_length", "phase"] = "arc_length",
     ) -> GeneralizedCylinder:
-        """Cylinder of a KMP on `n_sections` equally spaced phases in [0, 1].
+        """Cylinder of a KMP with `n_sections` sections: the one construction used for learned skills.
 
-        Uses `kmp.predict(phases) -> (mean (Q, 3), covariance (Q, 3, 3))` and the analytic tangent
-        `kmp.predict_mean_derivative(phases) -> (Q, 3)` (includes active corrections), or chord tangents
-        when `tangent_baseline` (m) is given (see `from_trajectory`).
+        Sections (see the module docstring, "Regular tubes"):
+
+        - `sampling="arc_length"` (default): the mean is first predicted on `n_sections` equally spaced phases
+          in [0, 1]; the sections are then placed uniformly in arc length of that polyline (2 % of the spacing
+          uniform in phase, :func:`arc_length_phases`) and labelled with their KMP phase, the section centres
+          being the KMP mean predicted there. `sampling="phase"`: sections on the equally spaced phases.
+        - The covariance is predicted once on the equally spaced phases (the KMP caches it, so rebuilding
+          during a correction costs a copy) and linearly interpolated to the section phases (a convex
+          combination of SPD matrices is SPD; corrections leave the covariance unchanged).
+        - Tangents: `"section_radius"` (default): chords over a local arc-length baseline of
+          `SECTION_BASELINE_FACTOR` (1.5) times the section's in-plane size chi sqrt(tr C - t^T C t) (m),
+          so directrix features shorter than the tube is wide do not turn the sections; a number: chords over
+          that fixed baseline (m); None: the analytic derivative `kmp.predict_mean_derivative` (includes
+          active corrections).
+
+        Uses `kmp.predict(phases) -> (mean (Q, 3), covariance (Q, 3, 3))`, `kmp.predict_mean(phases)` if the
+        KMP has it, and `kmp.predict_mean_derivative(phases)` for `tangent_baseline=None`.
         """
         n = _check_sections(n_sections)
-        phases = np.linspace(0.0, 1.0, n)
-        mean, covariance = kmp.predict(phases)
-        if tangent_baseline is not None:
+        if sampling not in ("arc_length", "phase"):
+            raise InvalidParameterError(f"sampling must be 'arc_length' or 'phase', got {sampling!r}")
+        grid = np.linspace(0.0, 1.0, n)
+        grid_mean, grid_covariance = kmp.predict(grid)
+        if chi is not None and not (isinstance(chi, (int, float)) and math.isfinite(chi) and chi > 0.0):
+            raise InvalidParameterError(f"chi must be a finite number > 0, got {chi!r}")
+        chi_value = chi_from_confidence(confidence) if chi is None else float(chi)
+        if sampling == "phase":
+            phases, mean, covariance = grid, grid_mean, grid_covariance
+        else:
+            # axial arc length: progress along the smoothed tangent (sideways wiggles do not count)
+            grid_axis = _section_chords(grid_mean, grid_covariance, chi_value)
+            phases = arc_length_phases(grid, grid_mean, n, tangents=grid_axis)
+            # the mean alone (a KMP caches the grid's covariance; predicting it here would evict that)
+            predict_mean = getattr(kmp, "predict_mean", None)
+            mean = predict_mean(phases) if predict_mean is not None else kmp.predict(phases)[0]
+            index = np.minimum((phases * (n - 1)).astype(np.intp), n - 2)
+            weight = (phases - grid[index]) * (n - 1)
+            covariance = grid_covariance[index]
+            covariance *= (1.0 - weight)[:, None, None]
+            covariance += weight[:, None, None] * grid_covariance[index + 1]
+        if tangent_baseline is None:
             return cls.from_trajectory(
-                phases, mean, covariance, confidence=confidence, chi=chi, tangent_baseline=tangent_baseline
+                phases,
+                mean,
+                covariance,
+                confidence=confidence,
+                chi=chi,
+                tangents=kmp.predict_mean_derivative(phases),
             )
-        derivative = kmp.predict_mean_derivative(phases)
+        if isinstance(tangent_baseline, str):
+            if tangent_baseline != "section_radius":
+                raise InvalidParameterError(
+                    f"tangent_baseline must be a length > 0 (m), 'section_radius' or None, got "
+                    f"{tangent_baseline!r}"
+                )
+            chords = _section_chords(mean, covariance, chi_value)
+            return cls.from_trajectory(
+                phases, mean, covariance, confidence=confidence, chi=chi, tangents=chords
+            )
         return cls.from_trajectory(
-            phases, mean, covariance, confidence=confidence, chi=chi, tangents=derivative
+            phases, mean, covariance, confidence=confidence, chi=chi, tangent_baseline=tangent_baseline
         )
 
     @classmethod
@@ -794,6 +868,21 @@ class GeneralizedCylinder:
         """
         lin = query.world_whitening.copy()
         return lin, lin @ query.center
+
+
+def _section_chords(points: np.ndarray, covariance: np.ndarray, chi: float) -> np.ndarray:
+    """(M, 3) from_kmp's tangents: chords over SECTION_BASELINE_FACTOR x the local in-plane section size.
+
+    The in-plane size is chi sqrt(tr C - t^T C t) (m), the root of the trace of the covariance projected on
+    the section plane (>= the largest semi-axis of the section), with t from a first pass of chords over
+    chi sqrt(tr C): the tangential variance (the demonstrations' spread in timing) does not widen it.
+    """
+    trace = covariance[:, 0, 0] + covariance[:, 1, 1] + covariance[:, 2, 2]
+    first = chord_tangents(points, chi * np.sqrt(np.maximum(trace, 0.0)))
+    norm = np.sqrt(np.einsum("ij,ij->i", first, first))
+    unit = first / np.where(norm > 0.0, norm, 1.0)[:, None]
+    in_plane = trace - np.einsum("ni,nij,nj->n", unit, covariance, unit)
+    return chord_tangents(points, (SECTION_BASELINE_FACTOR * chi) * np.sqrt(np.maximum(in_plane, 0.0)))
 
 
 def _check_sections(n_sections: int) -> int:

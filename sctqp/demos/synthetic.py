@@ -35,8 +35,8 @@ def make_approach_demonstrations(
     rng: np.random.Generator,
     goal: ArrayLike = (0.6, 0.0, 0.30),
     start_center: ArrayLike = (0.35, 0.0, 0.55),
-    start_spread: ArrayLike = (0.03, 0.15, 0.03),
-    path_spread: float = 0.05,
+    start_spread: ArrayLike = (0.02, 0.03, 0.02),
+    path_spread: float = 0.03,
     arc_height: float = 0.05,
     goal_spread: float = 0.002,
     duration_range: tuple[float, float] = (3.0, 6.0),
@@ -84,7 +84,7 @@ def make_approach_demonstrations(
         n_samples = int(np.floor(duration * rate)) + 1
         t = np.linspace(0.0, duration, n_samples)
         c = _min_jerk((t / duration) ** gamma)
-        b = 6.75 * c * (1.0 - c) ** 2
+        b = 4.0 * c * (1.0 - c)
         p = start + c[:, None] * (end - start) + b[:, None] * bump
         p[:-1] += rng.normal(0.0, noise, size=(n_samples - 1, 3))
         t0 = rng.uniform(0.0, 100.0)  # recorders rarely start their clock at zero

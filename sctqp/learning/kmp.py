@@ -45,13 +45,16 @@ applied at phase s_hat_c,
     m(s*) = k* (K + lambda Sigma)^-1 mu + sum_c P(s*, s_hat_c) w_c,
     P(s*, s_hat) = k(s*, s_hat) I_D - k* (K + lambda Sigma)^-1 K_hat,   K_hat = [k(s_n, s_hat)] kron I_D.
 
-alpha is set from ``correction_speed`` (m/s): alpha = correction_speed / max_s ||P(s, s)||_2 (spectral norm,
-maximum over 201 phases in [0, 1], computed once at construction), so a unit command held for 1 s moves the
-mean by ``correction_speed`` metres at the phase where the demonstrations vary the most (along its main axis
-of variation), and proportionally less where they agree. C(s) is unchanged by corrections. On the bundled
-demos that maximum is at s = 0 (the start points vary most, and ||P(s, s)|| also carries the end-of-range
-leverage factor), so a unit command moves the mean at 0.25 x correction_speed at s = 0.1, 0.09 x at
-s = 0.5 and 0.003 x at the goal. Starting a correction is one solve with D right-hand sides on the cached
+alpha is set from ``correction_speed`` (m/s): alpha = correction_speed / max_{s in I} ||P(s, s)||_2 (spectral
+norm), the maximum over the **interior** phases I = [l, 1 - l] (one mean length scale away from both ends; on
+201 equally spaced phases, computed once at construction). A unit command held for 1 s then moves the mean by
+``correction_speed`` metres at the interior phase where the demonstrations vary the most (along its main axis
+of variation), and proportionally less where they agree. The ends are excluded because there ||P(s, s)|| also
+carries the end-of-range leverage of the kernel regression (half as many neighbours): normalised over all of
+[0, 1], the maximum sat at s = 0 and a full command moved the middle of the bundled skill at only 0.09 x
+correction_speed. Near s = 0 a command may now move the mean somewhat faster than correction_speed (by the
+ratio of ||P(0, 0)|| to the interior maximum, ``projector_norm_max``). C(s) is unchanged by corrections.
+Starting a correction is one solve with D right-hand sides on the cached
 factor; each command then costs O(N D^2) (the correction's contribution is folded into the mean's weights).
 
 Via-points. ``add_via_point`` replaces the nearest reference point (within a tolerance) or appends one.
@@ -174,8 +177,10 @@ class KMP:
         else:
             self.covariance_scale = _positive(covariance_scale, "covariance_scale")
             self._factor_leverage = None
-        # correction gain: alpha = correction_speed / max_s ||P(s, s)||_2
+        # correction gain: alpha = correction_speed / max_{s in [l, 1 - l]} ||P(s, s)||_2
         grid = np.linspace(0.0, 1.0, _NORMALISATION_GRID)
+        interior = grid[(grid >= self.length_scale) & (grid <= 1.0 - self.length_scale)]
+        grid = interior if interior.size else np.array([0.5])
         p_diag = self._raw_covariance(
             grid, self._factor_mean, self.length_scale, self._point_major(self.n_points)
         )

@@ -26,7 +26,7 @@ STATUS_ORDER: tuple[ControlStatus, ...] = tuple(ControlStatus)
 _STATUS_CODE = {status: code for code, status in enumerate(STATUS_ORDER)}
 
 
-@dataclass
+@dataclass(slots=True)
 class Observation:
     """What a scripted user sees at a tick (SI units, world frame).
 
@@ -184,6 +184,7 @@ class ClosedLoop:
         query = controller.cylinder.locate(p0, None)
         status: ControlStatus | None = None
         t_start = arm.time
+        warning_counts = arm.data.warning.number  # a live view of MuJoCo's warning counters
         wall_start = time.perf_counter()
         for k in range(n):
             t = t_start + k * period
@@ -208,7 +209,7 @@ class ClosedLoop:
             result = controller.step(q, command, command_time, t)
             arm.apply_joint_velocity(result.velocity, period)
             arm.step(substeps)
-            if arm.data.warning.number.any():
+            if warning_counts.any():
                 arm.check_warnings()
                 raise SimulationError("MuJoCo warning counters are nonzero")  # check_warnings raised already
             status = result.status

@@ -171,7 +171,10 @@ class MujocoArm:
             self._range_min[limited] = model.actuator_actrange[self._servo_ids[limited], 0]
             self._range_max[limited] = model.actuator_actrange[self._servo_ids[limited], 1]
         self._effective = np.zeros(len(self.joint_names))
-        self._low, self._high = np.zeros(len(self.joint_names)), np.zeros(len(self.joint_names))
+        # rows [range_min; range_max] and the per-step limits [low; high] (2, nv), one numpy op for both
+        self._ranges = np.stack([self._range_min, self._range_max])
+        self._limits = np.zeros((2, len(self.joint_names)))
+        self._low, self._high = self._limits[0], self._limits[1]
 
     # ---------------------------------------------------------------- state
 
@@ -262,7 +265,9 @@ class MujocoArm:
                 raise InvalidParameterError(f"dt must be a positive finite duration in s, got {dt}")
             self._command_steps_left = max(1, round(dt / self.timestep))
         if math.isfinite(float(v @ v)):  # NaN or inf anywhere (or an absurd magnitude) makes this non-finite
-            np.clip(v, self.command_min, self.command_max, out=self._command)
+            command = self._command
+            np.minimum(v, self.command_max, out=command)  # a clip, without np.clip's wrapper cost
+            np.maximum(command, self.command_min, out=command)
         else:
             self._command[:] = 0.0
         self._set_arm_ctrl(self._command)
@@ -303,11 +308,10 @@ class MujocoArm:
         position = self.data.act[self._servo_act] if self._servo_ids is not None else self.q()
         rate = 1.0 / (n_steps * self.timestep)
         low, high = self._low, self._high
-        np.subtract(self._range_min, position, out=low)
-        np.multiply(low, rate, out=low)
+        limits = self._limits
+        np.subtract(self._ranges, position, out=limits)
+        limits *= rate
         np.minimum(low, 0.0, out=low)
-        np.subtract(self._range_max, position, out=high)
-        np.multiply(high, rate, out=high)
         np.maximum(high, 0.0, out=high)
         np.maximum(self._command, low, out=self._effective)
         np.minimum(self._effective, high, out=self._effective)

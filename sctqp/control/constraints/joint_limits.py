@@ -64,6 +64,14 @@ class JointVelocityBox:
         self._neg_v_max = -v_max
         self.lower = np.zeros_like(q_min)
         self.upper = np.zeros_like(q_min)
+        # both bounds as one (2, nv) problem: row 0 is -lower = clip(gain (q - low), 0, v_max), row 1 is
+        # upper = clip(gain (high - q), 0, v_max)
+        self._signed_gain = np.array([[self.gain], [-self.gain]])
+        self._offsets = np.stack([-self.gain * self._low_target, self.gain * self._high_target])
+        self._v_max_rows = np.stack([v_max, v_max])
+        self._rows = np.zeros((2, q_min.shape[0]))
+        self._negated_lower = self._rows[0]
+        self._upper_row = self._rows[1]
 
     @property
     def nv(self) -> int:
@@ -71,14 +79,13 @@ class JointVelocityBox:
 
     def compute(self, q: np.ndarray, lower_out: np.ndarray, upper_out: np.ndarray) -> None:
         """Write the velocity bounds (nv,) for configuration q (nv,) into lower_out and upper_out."""
-        np.subtract(self._low_target, q, out=lower_out)
-        lower_out *= self.gain
-        np.minimum(lower_out, 0.0, out=lower_out)
-        np.maximum(lower_out, self._neg_v_max, out=lower_out)
-        np.subtract(self._high_target, q, out=upper_out)
-        upper_out *= self.gain
-        np.maximum(upper_out, 0.0, out=upper_out)
-        np.minimum(upper_out, self.v_max, out=upper_out)
+        rows = self._rows
+        np.multiply(self._signed_gain, q, out=rows)
+        rows += self._offsets
+        np.maximum(rows, 0.0, out=rows)
+        np.minimum(rows, self._v_max_rows, out=rows)
+        np.negative(self._negated_lower, out=lower_out)
+        np.copyto(upper_out, self._upper_row)
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return copies of (lower, upper) (nv,) for q (nv,) (convenience, not for the hot path)."""
