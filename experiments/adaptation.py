@@ -48,7 +48,7 @@ def cost_scaling(sizes: tuple[int, ...], repeats: int) -> dict[str, object]:
         covariance = kmp.predict_covariance(phases)
         hats = iter(np.linspace(0.1, 0.9, 10 * repeats + 10))
 
-        def correction(kmp: KMP = kmp) -> None:
+        def correction(kmp: KMP = kmp, hats=hats, covariance=covariance) -> None:
             kmp.clear_corrections()
             kmp.start_correction(float(next(hats)))
             kmp.apply_correction_command(np.array([0.0, 0.0, 1.0]), 0.02)
@@ -86,7 +86,7 @@ def _areas_on(grid: np.ndarray, skill: Skill) -> np.ndarray:
 
 
 def motion_freedom(phase: float = 0.45, displacement: float = 0.02) -> dict[str, object]:
-    """Move the directrix by ``displacement`` m along +z at ``phase`` with both methods; compare section areas."""
+    """Move the directrix by ``displacement`` m (+z) at ``phase`` with both methods; compare section areas."""
     demos = load_example_demonstrations()
     base = Skill.learn(demos, rng=np.random.default_rng(0), name="learned")
     s_hat = float(phase)
@@ -96,7 +96,9 @@ def motion_freedom(phase: float = 0.45, displacement: float = 0.02) -> dict[str,
     # NS-KMP: integrate a +z command until the directrix moved by `displacement` at s_hat (eq. 2 is linear)
     ns = Skill(base.kmp.copy(), name="ns-kmp")
     ns.begin_correction(s_hat)
-    unit = ns.kmp.correction_projector([s_hat], s_hat)[0] @ (ns.kmp.correction_gain * np.array([0.0, 0.0, 1.0]))
+    unit = ns.kmp.correction_projector([s_hat], s_hat)[0] @ (
+        ns.kmp.correction_gain * np.array([0.0, 0.0, 1.0])
+    )
     seconds = displacement / unit[2]
     ns.correct(np.array([0.0, 0.0, 1.0]), seconds)
     ns.end_correction()

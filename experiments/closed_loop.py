@@ -58,7 +58,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("out/experiments"))
     args = parser.parse_args()
     result = run(args.quick)
-    print(f"{'run':<45} {'max level':>9} {'beyond [mm]':>11} {'max speed':>9} {'joint excess':>12} {'RTF':>5}")
+    print(
+        f"{'run':<45} {'max level':>9} {'beyond [mm]':>11} {'max speed':>9} {'joint excess':>12} {'RTF':>5}"
+    )
     for name, s in result["runs"].items():
         print(
             f"{name:<45} {s['max_level']:>9.4f} {s['max_depth_beyond_wall_mm']:>11.2f} "

@@ -18,13 +18,16 @@ def _format_summary(name: str, summary: dict) -> str:
     return (
         f"  {name:<22} max level {summary['max_level']:.4f}  min margin {summary['min_margin']:+.4f}  "
         f"max EE speed {1e3 * summary['max_ee_speed']:6.1f} mm/s  joint-limit excess "
-        f"{summary['max_joint_limit_violation']:.1e} rad  real-time x{summary['real_time_factor']:.1f}  [{counts}]"
+        f"{summary['max_joint_limit_violation']:.1e} rad  "
+        f"real-time x{summary['real_time_factor']:.1f}  [{counts}]"
     )
 
 
 @app.command()
 def demo(
-    out: Annotated[Path, typer.Option(help="output folder for figures and the JSON report")] = Path("out/demo"),
+    out: Annotated[Path, typer.Option(help="output folder for figures and the JSON report")] = Path(
+        "out/demo"
+    ),
     duration: Annotated[float, typer.Option(help="simulated seconds per closed-loop run")] = 20.0,
     seed: Annotated[int, typer.Option(help="random seed")] = 0,
     html: Annotated[bool, typer.Option(help="also write a meshcat HTML scene")] = True,
@@ -52,7 +55,9 @@ def demo(
     mean, covariance = skill.kmp.predict(phases)
     baseline = GeneralizedCylinder.from_demonstrations(demos)
     error = skill.kmp.covariance_reproduction_error()
-    plot_skill(out / "skill.png", demos, phases, mean, covariance, skill.cylinder, reference_cylinder=baseline)
+    plot_skill(
+        out / "skill.png", demos, phases, mean, covariance, skill.cylinder, reference_cylinder=baseline
+    )
     typer.echo(
         f"  KMP: N = {skill.kmp.n_points} reference points; covariance at the reference phases within "
         f"{100 * np.median(error):.1f} % (median) / {100 * error.max():.1f} % (max) of the GMR's"
@@ -69,7 +74,9 @@ def demo(
         typer.echo(_format_summary(name, summary))
         plot_rollout(out / f"rollout_{name}.png", rollout, skill.cylinder, title=f"user: {name}")
 
-    typer.echo("Correction mode: deform the skill at s = 0.4 by pushing +z for 2 s, then run the adapted skill.")
+    typer.echo(
+        "Correction mode: deform the skill at s = 0.4 by pushing +z for 2 s, then run the adapted skill."
+    )
     skill.begin_correction(0.4)
     for _ in range(100):
         skill.correct(np.array([0.0, 0.0, 1.0]), 0.02)
@@ -79,7 +86,10 @@ def demo(
     rollout = setup.loop.run(setup.users["along_directrix"], duration, q0=setup.q_start)
     summary = rollout.summary()
     report["correction"] = {"max_directrix_displacement_m": float(displacement.max()), "run": summary}
-    typer.echo(f"  directrix moved by up to {1e3 * displacement.max():.1f} mm (at the goal: {1e3 * displacement[-1]:.2f} mm)")
+    typer.echo(
+        f"  directrix moved by up to {1e3 * displacement.max():.1f} mm "
+        f"(at the goal: {1e3 * displacement[-1]:.2f} mm)"
+    )
     typer.echo(_format_summary("adapted, along", summary))
     adapted_mean = skill.kmp.predict_mean(phases)
     plot_skill(
@@ -93,7 +103,9 @@ def demo(
         adapted_mean=adapted_mean,
         title="Skill adapted in correction mode (red) vs learned (blue area = original sections)",
     )
-    plot_rollout(out / "rollout_adapted.png", rollout, adapted, title="adapted skill, user along the directrix")
+    plot_rollout(
+        out / "rollout_adapted.png", rollout, adapted, title="adapted skill, user along the directrix"
+    )
 
     if html:
         from sctqp.robot.resources import find_model_file

@@ -1,13 +1,14 @@
-"""Supervisors: wrap a scripted user so that an SCT or the correction mode runs inside a closed loop.
+"""Supervisors: wrap a scripted user so that an SCT or the correction mode runs in a closed loop.
 
 A closed loop asks its user for a command every tick (``user(t, observation) -> u``), just before the
 controller step. A supervisor is such a user: it first updates the task layer (the template's guards, or the
 correction mode's deformation and the controller's cylinder), then returns the command the controller should
-see. Both work with any loop that calls users this way (:class:`sctqp.sim.loop.ClosedLoop`, or a real robot's).
+see. Both work with any loop that calls users this way (:class:`sctqp.sim.loop.ClosedLoop`, a real robot's).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -100,7 +101,7 @@ class CorrectionSupervisor:
 
     def __post_init__(self) -> None:
         triggers = [float(t) for t in self.triggers]
-        if any(b <= a for a, b in zip(triggers, triggers[1:], strict=False)):
+        if any(b <= a for a, b in itertools.pairwise(triggers)):
             raise InvalidParameterError(f"triggers must be strictly increasing times (s), got {triggers}")
         if not (math.isfinite(self.update_rate) and self.update_rate > 0.0):
             raise InvalidParameterError(f"update_rate must be > 0 Hz, got {self.update_rate!r}")

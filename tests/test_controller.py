@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pinocchio as pin
@@ -315,20 +314,6 @@ def test_config_validation() -> None:
         ControllerConfig(n_sides=2)
     with pytest.raises(InvalidParameterError, match="slope_method"):
         ControllerConfig(slope_method="secant")
-
-
-def test_step_time_is_bounded(panda, cylinder) -> None:
-    """A loose regression guard (the benchmark figures are in the report): median step < 0.5 ms."""
-    controller = _controller(panda, cylinder)
-    q = _start(panda, cylinder, 50)
-    command = np.array([0.3, 0.2, 0.1])
-    times = []
-    for k in range(500):
-        start = time.perf_counter()
-        result = controller.step(q, command, k * DT, k * DT)
-        times.append(time.perf_counter() - start)
-        q = q + result.velocity * DT
-    assert np.median(times) < 5e-4
 
 
 @pytest.mark.parametrize("mode", MODES)

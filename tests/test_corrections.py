@@ -75,10 +75,11 @@ def test_deformation_vanishes_where_demonstrations_agree(base_kmp):
     mid = _hold(kmp, 0.45, [0.0, 1.0, 0.0])
     at_mid = np.linalg.norm(mid[90])
     assert at_mid > 0.005
-    assert np.linalg.norm(mid[-1]) < 1e-3 * at_mid  # the grasp pose does not move
+    assert np.linalg.norm(mid[-1]) < 2e-4 * at_mid  # the grasp pose does not move (5.7e-5 x measured)
     goal = _hold(base_kmp.copy(), 1.0, [0.0, 1.0, 0.0])
-    # pushing at the goal moves much less (the demos end within a few mm there; 0.26 x measured)
-    assert np.linalg.norm(goal, axis=1).max() < 0.4 * at_mid
+    # pushing at the goal hardly moves anything (the demos end within a few mm there; 0.029 x measured with
+    # the phase-windowed reference, 0.26 x with the former EM + BIC one)
+    assert np.linalg.norm(goal, axis=1).max() < 0.06 * at_mid
 
 
 def test_deformation_is_local_in_phase(base_kmp):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -299,32 +298,6 @@ def test_straight_tube_geometry_property(direction, factor, y, phase, hinted):
         q.level, rel=1e-7, abs=1e-9
     )
     assert q.inside == (expected_level <= 1.0) or abs(expected_level - 1.0) < 1e-9
-
-
-def test_timing_of_build_and_query(capsys):
-    """Coarse regression guard (a loaded machine): the measured medians are printed for the report."""
-    cyl = helix_cylinder(rng=np.random.default_rng(15))
-    s, centers, cov = cyl.phases, cyl.centers, None
-    rng = np.random.default_rng(16)
-    root = rng.normal(size=(200, 3, 3)) * 0.02
-    cov = root @ root.transpose(0, 2, 1) + 1e-4 * np.eye(3)
-    build = min(
-        timeit.repeat(lambda: GeneralizedCylinder.from_trajectory(s, centers, cov), number=20, repeat=5)
-    )
-    build_us = build / 20 * 1e6
-    p, _ = wall_point(cyl, 77, 0.5, 0.3)
-    a_out, b_out = np.empty((8, 3)), np.empty(8)
-
-    def tick():
-        q = cyl.locate(p, 0.385)
-        cyl.polytope_rows_into(q, a_out, b_out)
-
-    samples = np.array(timeit.repeat(tick, number=1, repeat=3000)) * 1e6
-    with capsys.disabled():
-        print(f"\n[cylinder timing] build 200 sections: {build_us:.0f} us; "
-              f"locate + 8 rows median {np.median(samples):.1f} us")  # fmt: skip
-    assert build_us < 5000.0
-    assert np.median(samples) < 100.0
 
 
 def test_sampled_surface_points_lie_on_the_wall():

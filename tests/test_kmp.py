@@ -100,8 +100,9 @@ def test_reproduces_a_known_reference(analytic_reference):
 def test_calibrated_covariance_reproduces_the_bundled_demos(example_reference):
     """Tolerance reached with the defaults (l_c = 0.05, lambda_c = 0.1) on the bundled demos.
 
-    Relative Frobenius error ||C(s_n) - Sigma_n|| / ||Sigma_n|| measured: median 0.076, max 0.26 over s in
-    [0, 0.95], worst 0.46 at s = 0.99, where Sigma shrinks by a factor ~100 within a few kernel widths. The
+    Relative Frobenius error ||C(s_n) - Sigma_n|| / ||Sigma_n|| measured on the phase-windowed GMR reference:
+    median 0.050, max 0.23 over s in [0, 0.95], worst 0.36 at s = 0.99: there Sigma has shrunk by a factor
+    ~150 (sqrt(trace) 47 mm -> 3.9 mm) within a few kernel widths and the KMP covariance overshoots it. The
     asserted bounds leave a little margin. Without the leverage correction the best scalar scale reaches 1.7
     (at the goal), and the peers' plain N / lambda_c is off by ~100x.
     """
@@ -109,9 +110,9 @@ def test_calibrated_covariance_reproduces_the_bundled_demos(example_reference):
     err = kmp.covariance_reproduction_error()
     s = example_reference.phases
     target = example_reference.covariances
-    assert np.median(err) < 0.12
-    assert err[s <= 0.95].max() < 0.3
-    assert err.max() < 0.6
+    assert np.median(err) < 0.08
+    assert err[s <= 0.95].max() < 0.28
+    assert err.max() < 0.45
     # the best plain scalar (no leverage correction), fitted with the same relative weights, is much worse
     raw = KMP(example_reference, covariance_scale=1.0).predict_covariance(s)
     weight = 1.0 / np.einsum("nde,nde->n", target, target)
@@ -120,9 +121,9 @@ def test_calibrated_covariance_reproduces_the_bundled_demos(example_reference):
     )
     plain = np.linalg.norm(scale * raw - target, axis=(1, 2)) / np.linalg.norm(target, axis=(1, 2))
     assert plain.max() > 2.5 * err.max()
-    # the mean follows the reference (measured: 1.0 mm at most, 0.11 mm near the goal)
+    # the mean follows the reference (measured: 0.51 mm at most, 0.085 mm near the goal)
     error = np.linalg.norm(kmp.predict_mean(s) - example_reference.means, axis=1)
-    assert error.max() < 2e-3 and error[s >= 0.9].max() < 2e-4
+    assert error.max() < 1e-3 and error[s >= 0.9].max() < 1.5e-4
 
 
 def test_covariances_symmetric_positive_definite_and_vectorised(example_reference):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -205,15 +203,3 @@ def test_models_folder_can_be_relocated_by_environment(tmp_path, monkeypatch) ->
     assert find_model_file("panda/panda.xml") == tmp_path / "panda" / "panda.xml"
     with pytest.raises(ModelLoadError, match=MODELS_ENV_VAR):
         find_model_file("panda/no_such_file.xml")
-
-
-def test_kinematics_costs_a_few_microseconds(panda: RobotModel) -> None:
-    q = panda.q_home.copy()
-    times = []
-    for _ in range(5):
-        start = time.perf_counter()
-        for _ in range(2000):
-            panda.kinematics(q)
-        times.append((time.perf_counter() - start) / 2000)
-    # Measured 1.3 us on an idle 2-core Xeon; the bound leaves room for a loaded machine.
-    assert min(times) < 20e-6

@@ -53,7 +53,11 @@ def test_pick_template_switches_to_lift_at_the_goal_and_lifts(approach_skill: Sk
                 "approach",
                 approach,
                 LinearVelocityMapping("world"),
-                [Transition("lift", all_of(phase_reached(0.95), near_end(approach, 0.015)), "at the grasp pose")],
+                [
+                    Transition(
+                        "lift", all_of(phase_reached(0.95), near_end(approach, 0.015)), "at the grasp pose"
+                    )
+                ],
                 gripper="open",
             ),
             TemplateState("lift", lift, LinearVelocityMapping("world"), gripper="close"),
@@ -61,10 +65,12 @@ def test_pick_template_switches_to_lift_at_the_goal_and_lifts(approach_skill: Sk
         initial="approach",
     )
     template.attach(setup.controller)
-    supervisor = TemplateSupervisor(template, AlongDirectrixUser(frame="world"), gripper=setup.arm.set_gripper)
+    supervisor = TemplateSupervisor(
+        template, AlongDirectrixUser(frame="world"), gripper=setup.arm.set_gripper
+    )
     rollout = setup.loop.run(supervisor, 8.0, q0=setup.q_start)
     assert [(c.source, c.target) for c in supervisor.changes] == [("approach", "lift")]
-    switch = int(round(supervisor.changes[0].time / rollout.control_period))
+    switch = round(supervisor.changes[0].time / rollout.control_period)
     assert np.linalg.norm(rollout.ee_position[switch] - goal) < 0.015
     # inside the approach cylinder until the switch
     assert np.nanmax(rollout.level[:switch]) <= LEVEL_TOLERANCE

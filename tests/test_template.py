@@ -1,4 +1,4 @@
-"""Shared Control Templates: state switching swaps the controller's cylinder and mapping; guards; validation."""
+"""Shared Control Templates: switching swaps the controller's cylinder and mapping; guards; validation."""
 
 from __future__ import annotations
 
@@ -44,7 +44,11 @@ def pick_template(approach: Skill, lift: Skill) -> SharedControlTemplate:
                 "approach",
                 approach,
                 LinearVelocityMapping("world"),
-                [Transition("lift", all_of(phase_reached(0.95), near_end(approach, 0.01)), "at the grasp pose")],
+                [
+                    Transition(
+                        "lift", all_of(phase_reached(0.95), near_end(approach, 0.01)), "at the grasp pose"
+                    )
+                ],
                 gripper="open",
             ),
             TemplateState(
@@ -113,7 +117,9 @@ def test_a_closed_loop_step_after_the_switch_is_located_in_the_new_cylinder(skil
 
 def test_invalid_templates_are_rejected(skills) -> None:
     approach, _ = skills
-    state = TemplateState("approach", approach, LinearVelocityMapping(), [Transition("nowhere", phase_reached(1.0))])
+    state = TemplateState(
+        "approach", approach, LinearVelocityMapping(), [Transition("nowhere", phase_reached(1.0))]
+    )
     with pytest.raises(InvalidParameterError, match="unknown state 'nowhere'"):
         SharedControlTemplate([state], initial="approach")
     plain = TemplateState("approach", approach, LinearVelocityMapping())

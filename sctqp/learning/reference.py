@@ -1,18 +1,26 @@
 """Reference trajectory distribution {s_n, mu_n, Sigma_n} and its estimation by GMM + GMR.
 
-A Gaussian mixture model (scikit-learn, full covariances) is fitted to the joint samples (s, x) of all
-demonstrations resampled on a common phase grid; Gaussian mixture regression then conditions it on s at
-``n_phases`` evenly spaced phases in [0, 1]:
+A Gaussian mixture model (full covariances) is fitted to the joint samples (s, x) of all demonstrations
+resampled on a common phase grid; Gaussian mixture regression then conditions it on s at ``n_phases`` evenly
+spaced phases in [0, 1] (the second-moment form of Sigma(s) includes the spread of the component means):
 
     h_k(s) = pi_k N(s | m_k^s, S_k^ss) / sum_j pi_j N(s | m_j^s, S_j^ss)
     m_k(s) = m_k^x + S_k^xs (S_k^ss)^-1 (s - m_k^s),     C_k = S_k^xx - S_k^xs (S_k^ss)^-1 S_k^sx
     mu(s) = sum_k h_k m_k(s),                             Sigma(s) = sum_k h_k (C_k + m_k m_k^T) - mu mu^T
+
+By default the components are phase windows (Calinon's time-based segmentation, kept fixed instead of being
+handed to EM) and their number is chosen by leave-one-demonstration-out predictive likelihood, so each
+component's linear model covers a short stretch of phase and the covariance follows the demonstrations'
+spread (on the bundled demos within 0.92-1.38x of the per-phase sample covariance, in sqrt(trace), at every
+phase; scikit-learn EM + BIC, ``init="kmeans"``, gave 0.81-4.5x, 4.5x at the goal).
 """
 
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -22,6 +30,11 @@ from sctqp.errors import InvalidParameterError
 
 #: Added to the diagonal of every GMM covariance (phase^2 and m^2 alike; 1e-6 m^2 = (1 mm)^2).
 DEFAULT_REG_COVAR = 1e-6
+
+#: Standard deviation of the phase gate of a phase-windowed component, in units of the window width 1 / K.
+#: Only the gate width PHASE_GATE_WIDTH / K matters much: with 1.0 the leave-one-out optimum moves to ~2x the
+#: components and reaches the same score on the bundled demos.
+PHASE_GATE_WIDTH = 0.5
 
 
 @dataclass(frozen=True)
@@ -114,37 +127,206 @@ class GaussianMixtureRegression:
         return mean, cov
 
 
+def _joint_samples(grid: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Rows (s, x) (n_demos * n_samples, 1 + D) of grid (n_samples,) and positions (n_demos, n_samples, D)."""
+    n_demos, n_samples, _ = positions.shape
+    data = np.concatenate([np.broadcast_to(grid, (n_demos, n_samples))[..., None], positions], axis=2)
+    return data.reshape(-1, 1 + positions.shape[2])
+
+
+def _phase_window_statistics(
+    grid: np.ndarray, positions: np.ndarray, n_components: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-demonstration weighted sums of the K phase windows: mass (K,), first (n_demos, K, 1 + D), second
+    (n_demos, K, 1 + D, 1 + D) moments of z = (s, x).
+
+    Window k weighs the sample at phase s by r_k(s) proportional to N(s | (k + 1/2) / K,
+    (PHASE_GATE_WIDTH / K)^2), normalised over k (soft-edged equal-width windows). The weights depend on
+    the phase only, so they are shared by all demonstrations and the mass is per demonstration.
+    """
+    n_demos, n_samples, _ = positions.shape
+    centres = (np.arange(n_components) + 0.5) / n_components
+    log_r = -0.5 * ((grid[:, None] - centres[None, :]) * (n_components / PHASE_GATE_WIDTH)) ** 2
+    r = np.exp(log_r - log_r.max(axis=1, keepdims=True))
+    r /= r.sum(axis=1, keepdims=True)  # (n_samples, K)
+    z = np.concatenate([np.broadcast_to(grid, (n_demos, n_samples))[..., None], positions], axis=2)
+    first = np.einsum("qk,nqi->nki", r, z)
+    second = np.einsum("qk,nqi,nqj->nkij", r, z, z)
+    return r.sum(axis=0), first, second
+
+
+def _gmm_from_window_statistics(
+    mass: np.ndarray, first: np.ndarray, second: np.ndarray, n_demos: int, reg_covar: float
+) -> GaussianMixtureRegression:
+    """Weights, means and full covariances (+ ``reg_covar`` I) from summed window moments (see above)."""
+    total = mass * n_demos  # (K,)
+    means = first / total[:, None]
+    covariances = second / total[:, None, None] - means[:, :, None] * means[:, None, :]
+    covariances = 0.5 * (covariances + np.swapaxes(covariances, 1, 2)) + reg_covar * np.eye(means.shape[1])
+    return GaussianMixtureRegression(weights=total / total.sum(), means=means, covariances=covariances)
+
+
+def _phase_windowed_gmm(
+    grid: np.ndarray, positions: np.ndarray, n_components: int, reg_covar: float
+) -> GaussianMixtureRegression:
+    """GMM whose K components are local in phase: one M-step with responsibilities fixed by the phase.
+
+    Component k covers the k-th of K equal-width phase windows with soft edges (weights r_k(s), see
+    :func:`_phase_window_statistics`); its weight, mean and full covariance (+ ``reg_covar`` I) are the
+    r-weighted moments of (s, x) over all demonstrations.
+    """
+    origin = positions.mean(axis=(0, 1))  # centred moments: no cancellation at mm spreads metres away
+    mass, first, second = _phase_window_statistics(grid, positions - origin, n_components)
+    gmr = _gmm_from_window_statistics(
+        mass, first.sum(axis=0), second.sum(axis=0), positions.shape[0], reg_covar
+    )
+    means = gmr.means.copy()
+    means[:, 1:] += origin
+    return GaussianMixtureRegression(weights=gmr.weights, means=means, covariances=gmr.covariances)
+
+
+def _held_out_log_likelihood(
+    gmr: GaussianMixtureRegression, grid: np.ndarray, held_out: np.ndarray, n_fit: int
+) -> float:
+    """Student-t predictive log-likelihood of one held-out demonstration (n_samples, D) under the GMR.
+
+    A Gaussian fitted to ``n_fit`` demonstrations is over-confident about a new one; the predictive of a new
+    draw is a multivariate t with nu = n_fit - D + 1 degrees of freedom and scale Sigma (n_fit + 1) / nu.
+    """
+    from scipy.special import gammaln
+
+    mean, cov = gmr.condition(grid)
+    d = held_out.shape[1]
+    nu = float(n_fit - d + 1)
+    scale = cov * ((n_fit + 1.0) / nu)
+    diff = held_out - mean
+    maha = np.einsum("ni,ni->n", diff, np.linalg.solve(scale, diff[..., None])[..., 0])
+    log_det = np.linalg.slogdet(scale)[1]
+    per_sample = (
+        gammaln(0.5 * (nu + d))
+        - gammaln(0.5 * nu)
+        - 0.5 * d * np.log(nu * np.pi)
+        - 0.5 * log_det
+        - 0.5 * (nu + d) * np.log1p(maha / nu)
+    )
+    return float(per_sample.sum())
+
+
+def select_phase_components(
+    demos: DemonstrationSet,
+    candidates: Sequence[int],
+    *,
+    n_samples: int = 100,
+    reg_covar: float = DEFAULT_REG_COVAR,
+) -> tuple[int, np.ndarray]:
+    """Number of phase windows maximising the leave-one-demonstration-out predictive log-likelihood.
+
+    Each demonstration in turn is held out whole (its samples are strongly correlated, so they are never
+    split between fit and test), the phase-windowed GMM is fitted on the others and the held-out one is scored
+    with the Student-t predictive of :func:`_held_out_log_likelihood`. Needs at least 4 demonstrations (the
+    predictive of 3-D positions needs nu >= 1 with one held out). Returns the best K and the scores
+    (len(candidates),), summed over the held-out demonstrations, nats.
+    """
+    if len(demos) < 4:
+        raise InvalidParameterError(
+            "selecting the number of components by leave-one-out needs at least 4 demonstrations, "
+            f"got {len(demos)}"
+        )
+    if int(n_samples) != n_samples or n_samples < 3:
+        raise InvalidParameterError(f"n_samples must be an integer >= 3, got {n_samples!r}")
+    allowed = int(n_samples) // 3
+    if len(candidates) == 0 or any(int(k) != k or not 1 <= k <= allowed for k in candidates):
+        raise InvalidParameterError(
+            f"candidates must be a non-empty list of integers in [1, {allowed}] (n_samples // 3), "
+            f"got {list(candidates)!r}"
+        )
+    grid, positions = demos.resample(int(n_samples))
+    positions = positions - positions.mean(axis=(0, 1))  # the score is translation invariant
+    n_demos = positions.shape[0]
+    scores = np.zeros(len(candidates))
+    for c, k in enumerate(candidates):
+        # window sums are additive over demonstrations: leaving one out is a subtraction
+        mass, first, second = _phase_window_statistics(grid, positions, int(k))
+        first_all, second_all = first.sum(axis=0), second.sum(axis=0)
+        for held in range(n_demos):
+            gmr = _gmm_from_window_statistics(
+                mass, first_all - first[held], second_all - second[held], n_demos - 1, reg_covar
+            )
+            scores[c] += _held_out_log_likelihood(gmr, grid, positions[held], n_demos - 1)
+    return int(candidates[int(np.argmax(scores))]), scores
+
+
 def fit_gmm(
     demos: DemonstrationSet,
     *,
     n_components: int | None = None,
     rng: np.random.Generator,
     n_samples: int = 100,
-    max_components: int = 10,
+    max_components: int | None = None,
     reg_covar: float = DEFAULT_REG_COVAR,
+    init: Literal["phase", "kmeans"] = "phase",
 ) -> GaussianMixtureRegression:
-    """GMM (full covariances) on (s, x) of the demos resampled to ``n_samples`` phases; K by BIC when None.
+    """GMM (full covariances) on (s, x) of the demos resampled to ``n_samples`` phases.
 
-    BIC is evaluated for K = 1 .. ``max_components``. On densely resampled demonstrations it usually keeps
-    improving up to the cap (samples along one demonstration are strongly correlated, so BIC overcounts the
-    data), so the cap matters: 10 keeps the GMR mean free of blending wiggles on the bundled demos, while 15
-    narrowed the goal covariance towards the sample spread but made the mean wiggle near the slow start.
+    ``init="phase"`` (default): K components local in phase (see :func:`_phase_windowed_gmm`), K by
+    leave-one-demonstration-out predictive likelihood over 2 .. ``max_components`` (default 30, at most
+    ``n_samples // 3``) when ``n_components`` is None; with fewer than 4 demonstrations K defaults to
+    min(10, cap). Deterministic (``rng`` unused). Free EM started from these windows is not run: on the
+    bundled demos it drifts to components that separate demonstrations instead of phases and the goal
+    covariance grows back to 1.1-4.7x the demonstrations' spread (measured for K = 8 .. 20).
+
+    ``init="kmeans"``: scikit-learn EM (k-means initialisation, seeded from ``rng``), K by BIC over
+    1 .. ``max_components`` (default 10). BIC keeps improving up to the cap on densely resampled demos (the
+    samples along one demonstration are strongly correlated, so BIC overcounts the data), and a component
+    covering the goal also spans the fast part of the motion: the goal covariance comes out 4-5x too wide.
     """
+    demos.require_spread(2)
+    if init not in ("phase", "kmeans"):
+        raise InvalidParameterError(f"init must be 'phase' or 'kmeans', got {init!r}")
+    if int(n_samples) != n_samples or n_samples < 3:
+        raise InvalidParameterError(f"n_samples must be an integer >= 3, got {n_samples!r}")
+    n_samples = int(n_samples)
+    limit = n_samples // 3 if init == "phase" else n_samples
+    if n_components is not None:
+        if int(n_components) != n_components or not 1 <= n_components <= limit:
+            raise InvalidParameterError(
+                f"n_components must be an integer in [1, {limit}] (init={init!r}, n_samples={n_samples}), "
+                f"got {n_components!r}"
+            )
+    if max_components is None:
+        max_components = 30 if init == "phase" else 10
+    elif int(max_components) != max_components or max_components < 1:
+        raise InvalidParameterError(f"max_components must be an integer >= 1, got {max_components!r}")
+    cap = max(1, min(int(max_components), limit))
+    if init == "phase":
+        if n_components is not None:
+            k = int(n_components)
+        elif len(demos) < 4:
+            k = min(10, cap)
+        else:
+            k, _ = select_phase_components(
+                demos, list(range(min(2, cap), cap + 1)), n_samples=n_samples, reg_covar=reg_covar
+            )
+        grid, positions = demos.resample(n_samples)
+        return _phase_windowed_gmm(grid, positions, k, reg_covar)
+    return _fit_gmm_em(demos, n_components, rng=rng, n_samples=n_samples, cap=cap, reg_covar=reg_covar)
+
+
+def _fit_gmm_em(
+    demos: DemonstrationSet,
+    n_components: int | None,
+    *,
+    rng: np.random.Generator,
+    n_samples: int,
+    cap: int,
+    reg_covar: float,
+) -> GaussianMixtureRegression:
+    """scikit-learn EM (k-means initialisation) with K = ``n_components`` or the BIC-best in 1 .. ``cap``."""
     from sklearn.mixture import GaussianMixture
 
-    demos.require_spread(2)
     grid, positions = demos.resample(n_samples)
-    n_demos = positions.shape[0]
-    data = np.concatenate([np.broadcast_to(grid, (n_demos, n_samples))[..., None], positions], axis=2)
-    data = data.reshape(-1, 1 + positions.shape[2])
-    if n_components is not None:
-        if int(n_components) != n_components or not 1 <= n_components <= n_samples:
-            raise InvalidParameterError(
-                f"n_components must be an integer in [1, {n_samples}], got {n_components!r}"
-            )
-        candidates = [int(n_components)]
-    else:
-        candidates = list(range(1, max(1, min(max_components, n_samples)) + 1))
+    data = _joint_samples(grid, positions)
+    candidates = [int(n_components)] if n_components is not None else list(range(1, cap + 1))
     seed = int(rng.integers(0, 2**31 - 1))
     best = None
     best_bic = np.inf
@@ -179,14 +361,32 @@ def fit_reference_distribution(
     rng: np.random.Generator,
     n_samples: int = 100,
     reg_covar: float = DEFAULT_REG_COVAR,
+    init: Literal["phase", "kmeans"] = "phase",
 ) -> ReferenceDistribution:
-    """GMM on (s, x) (components by BIC when ``n_components`` is None), GMR at linspace(0, 1, n_phases).
+    """GMM on (s, x) (:func:`fit_gmm`; K chosen when ``n_components`` is None), GMR at n_phases phases.
 
     Needs at least 2 demonstrations. ``n_samples`` phases per demonstration feed the GMM.
     """
     if int(n_phases) != n_phases or n_phases < 2:
         raise InvalidParameterError(f"n_phases must be an integer >= 2, got {n_phases!r}")
-    gmr = fit_gmm(demos, n_components=n_components, rng=rng, n_samples=n_samples, reg_covar=reg_covar)
+    gmr = fit_gmm(
+        demos, n_components=n_components, rng=rng, n_samples=n_samples, reg_covar=reg_covar, init=init
+    )
     phases = np.linspace(0.0, 1.0, int(n_phases))
     means, covariances = gmr.condition(phases)
     return ReferenceDistribution(phases, means, covariances)
+
+
+def empirical_reference_distribution(
+    demos: DemonstrationSet, *, n_phases: int = 100, ddof: int = 1
+) -> ReferenceDistribution:
+    """Direct estimate: per-phase sample mean (N, 3) and covariance (N, 3, 3) of the phase-resampled demos.
+
+    The ground truth the GMR is checked against (the covariance may be singular with fewer than 4 demos,
+    in which case ReferenceDistribution rejects it).
+    """
+    demos.require_spread(ddof + 1)
+    grid, positions = demos.resample(n_phases)
+    centred = positions - positions.mean(axis=0)
+    cov = np.einsum("nqi,nqj->qij", centred, centred) / (positions.shape[0] - ddof)
+    return ReferenceDistribution(grid, positions.mean(axis=0), cov)

@@ -1,4 +1,4 @@
-"""Visual checks: matplotlib figures (files) and meshcat scenes (offline HTML). Imports its back-ends lazily."""
+"""Visual checks: matplotlib figures (files) and meshcat scenes (offline HTML); back-ends load lazily."""
 
 from sctqp.viz.figures import plot_rollout, plot_skill
 from sctqp.viz.meshcat_scene import SkillScene

@@ -1,4 +1,4 @@
-"""Matplotlib figures of a learned skill and of a closed-loop rollout (written to files, no display needed)."""
+"""Matplotlib figures of a learned skill and of a closed-loop rollout (written to files, no display)."""
 
 from __future__ import annotations
 
@@ -87,9 +87,7 @@ def plot_skill(
         for demo in demos:
             t = demo.times
             ax.plot((t - t[0]) / (t[-1] - t[0]), demo.positions[:, axis], color="0.6", lw=0.7)
-        ax.fill_between(
-            phases, mean[:, axis] - 2 * std[:, axis], mean[:, axis] + 2 * std[:, axis], alpha=0.3
-        )
+        ax.fill_between(phases, mean[:, axis] - 2 * std[:, axis], mean[:, axis] + 2 * std[:, axis], alpha=0.3)
         ax.plot(phases, mean[:, axis], color="tab:blue", lw=2)
         ax.set_ylabel(f"{_AXIS_NAMES[axis]} [m]")
         if axis == 0:

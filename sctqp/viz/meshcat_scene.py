@@ -1,4 +1,4 @@
-"""meshcat views of a skill: robot, generalized cylinder and trajectories, exportable as one offline HTML page.
+"""meshcat views of a skill: robot, generalized cylinder and trajectories, as one offline HTML page.
 
 meshcat ships its viewer JavaScript, so :meth:`SkillScene.save_html` writes a self-contained page that opens
 without network access (and that headless Chromium can screenshot).
@@ -79,7 +79,9 @@ class SkillScene:
         )
         self.visualizer[group][name].set_object(line)
 
-    def add_point(self, name: str, position: np.ndarray, *, radius: float = 0.01, colour: int | str = "red") -> None:
+    def add_point(
+        self, name: str, position: np.ndarray, *, radius: float = 0.01, colour: int | str = "red"
+    ) -> None:
         """Draw a sphere of ``radius`` m at ``position`` (3,) m."""
         import meshcat.geometry as geometry
         import meshcat.transformations as transformations
@@ -89,7 +91,7 @@ class SkillScene:
         node.set_transform(transformations.translation_matrix(np.asarray(position, dtype=float)))
 
     def add_robot(self, mjcf_path: str | Path, q: np.ndarray, *, name: str = "robot") -> None:
-        """Draw the robot of an MJCF file (its mesh geometries, via pinocchio) at configuration ``q`` (nq,)."""
+        """Draw the robot of an MJCF file (its meshes, via pinocchio) at configuration ``q`` (nq,)."""
         import pinocchio as pin
         from pinocchio.visualize import MeshcatVisualizer
 

@@ -130,8 +130,7 @@ class CylinderRows:
         if slope not in SLOPE_METHODS:
             raise InvalidParameterError(f"slope must be one of {list(SLOPE_METHODS)}, got {slope!r}")
         self.slope = slope
-        self._segment_cylinder: Any = None  # the cylinder whose per-segment differences are cached
-        self._segment_array: np.ndarray | None = None
+        self._segment_cylinder: Any = None  # the cylinder whose per-section data are cached
         self._segment_rows: list[list[float] | None] = []
         self._cap_cylinder: Any = None  # the cylinder whose (constant) cap planes are cached
         self._caps: list[tuple[float, float, float, float] | None] = [None, None]
@@ -156,9 +155,12 @@ class CylinderRows:
         # |a_k^T L|^2 = (cos^2, 2 cos sin, sin^2) . (r1.r1, r1.r2, r2.r2) for L = [r1; r2]
         self._gram_weights = np.ascontiguousarray(np.stack([cos * cos, 2.0 * cos * sin, sin * sin], axis=1))
         self._cos_half_angle = math.cos(math.pi / self.n_sides)
-        self._scaled_normals = self.gain * self._polygon_normals
+        # [-gain a_k, gain chi cos(pi/n) (1 - wall_margin)] @ [z1, z2, 1]: the rows' distances times gain
+        self._affine = np.zeros((self.n_sides, 3))
+        self._affine[:, :2] = -self.gain * self._polygon_normals
+        self._affine_chi: float | None = None  # the chi the constant column was computed for
         self._gram = np.zeros(3)
-        self._whitened = np.zeros(2)
+        self._whitened = np.array([0.0, 0.0, 1.0])
         self._sloped = np.zeros((2, 3))  # L + (dz/dt) t^T: the rows' directions before normalisation
         self._sloped_flat = self._sloped.reshape(-1)
         self._inv_norms = np.zeros(self.n_sides)
@@ -230,12 +232,15 @@ class CylinderRows:
             d = self.directions[: self.n_sides]
             np.matmul(self._polygon_normals, self._sloped, out=self._raw)
             np.multiply(self._raw, self._inv_norms_column, out=d)
+            chi = cylinder.chi
+            if chi != self._affine_chi:  # the constant column: gain chi (1 - wall_margin) cos(pi / n)
+                self._affine[:, 2] = gain * chi * self._wall_scale * self._cos_half_angle
+                self._affine_chi = chi
             whitened = self._whitened
             whitened[0] = z1
             whitened[1] = z2
             up = self.upper[: self.n_sides]
-            np.matmul(self._scaled_normals, whitened, out=up)  # gain a_k . z
-            np.subtract(gain * cylinder.chi * self._wall_scale * self._cos_half_angle, up, out=up)
+            np.matmul(self._affine, whitened, out=up)  # gain (chi cos(pi/n) - a_k . z)
             up *= inv_norms
             np.maximum(up, -v_rec, out=up)
             if section_velocity is not None:
@@ -296,40 +301,48 @@ class CylinderRows:
         docstring); None outside the span or where the section does not move smoothly with p."""
         if query.region != "inside_span":
             return None
-        cache = self._slope_cache
-        if cache is not None and cylinder is self._slope_cylinder:
-            cx, cy, cz, slope = cache
-            dx, dy, dz = px - cx, py - cy, pz - cz
-            if dx * dx + dy * dy + dz * dz < self.reuse_distance_sq:
-                return slope
-        self._slope_cache = None
-        self._slope_cylinder = cylinder
+        reuse = self.reuse_distance_sq > 0.0
+        if reuse:
+            cache = self._slope_cache
+            if cache is not None and cylinder is self._slope_cylinder:
+                cx, cy, cz, slope = cache
+                dx, dy, dz = px - cx, py - cy, pz - cz
+                if dx * dx + dy * dy + dz * dz < self.reuse_distance_sq:
+                    return slope
+            self._slope_cache = None
+            self._slope_cylinder = cylinder
         if self.slope == "analytic":
             slope = self._analytic_slope(cylinder, query, px, py, pz)
         else:
             slope = self._difference_slope(cylinder, query, px, py, pz)
-        if slope is not None:
+        if reuse and slope is not None:
             self._slope_cache = (px, py, pz, slope)
         return slope
 
     def _segment_row(self, cylinder: Any, i: int) -> list[float]:
-        """Section i as Python floats: L = W B^T (6, row-major), centre (3), tangent (3), phase (1)."""
+        """Section i as Python floats: L = W B^T (6, row-major), centre (3), tangent (3), phase (1).
+
+        Computed lazily for the sections a tick touches and cached per cylinder, so that a cylinder swapped
+        in every tick (a correction in progress) costs two sections, not the whole grid."""
         if cylinder is not self._segment_cylinder:
-            whitening_basis = np.einsum("iab,icb->iac", cylinder.whitenings, cylinder.bases)  # (M, 2, 3)
-            self._segment_array = np.concatenate(
-                [
-                    whitening_basis.reshape(-1, 6),
-                    cylinder.centers,
-                    cylinder.tangents,
-                    np.asarray(cylinder.phases, dtype=np.float64)[:, None],
-                ],
-                axis=1,
-            )
-            self._segment_rows = [None] * self._segment_array.shape[0]
+            self._segment_rows = [None] * int(cylinder.n_sections)
             self._segment_cylinder = cylinder
         row = self._segment_rows[i]
         if row is None:
-            row = self._segment_rows[i] = self._segment_array[i].tolist()  # type: ignore[index]
+            (w11, w12), (w21, w22) = cylinder.whitenings[i].tolist()
+            (e1x, e2x), (e1y, e2y), (e1z, e2z) = cylinder.bases[i].tolist()
+            row = [
+                w11 * e1x + w12 * e2x,
+                w11 * e1y + w12 * e2y,
+                w11 * e1z + w12 * e2z,
+                w21 * e1x + w22 * e2x,
+                w21 * e1y + w22 * e2y,
+                w21 * e1z + w22 * e2z,
+                *cylinder.centers[i].tolist(),
+                *cylinder.tangents[i].tolist(),
+                float(cylinder.phases[i]),
+            ]
+            self._segment_rows[i] = row
         return row
 
     def _analytic_slope(
@@ -396,7 +409,6 @@ class CylinderRows:
         self._slope_cache = None
         self._slope_cylinder = None
         self._segment_cylinder = None
-        self._segment_array = None
         self._cap_cylinder = None
         self._cap_padded = [False, False]
 
