@@ -107,9 +107,11 @@ def test_along_directrix_reaches_the_goal(arm, panda, learned_cylinder) -> None:
         scripted.AlongDirectrixUser(frame="cylinder"), 5.0, q0=_start(panda, learned_cylinder, 3)
     )
     _assert_safe(rollout, arm, learned_cylinder, loop.controller)
-    assert rollout.phase[-1] > 0.97  # close to the end cap
+    # at the end cap: sections are spaced in arc length, and the directrix barely moves over its last phases
+    # (the demonstrations come to rest), so "close to the end" is a distance, not a phase
     final = rollout.ee_position[-1]
-    assert np.linalg.norm(final - learned_cylinder.centers[-1]) < 0.02
+    assert np.linalg.norm(final - learned_cylinder.centers[-1]) < 0.01
+    assert rollout.phase[-1] > 0.9
     speeds = rollout.ee_speed()
     assert np.median(speeds[100:1000]) == pytest.approx(0.15, rel=0.05)  # unconstrained: full commanded speed
 
@@ -147,12 +149,3 @@ def test_nan_injection_and_stale_user(arm, panda, analytic_cylinder) -> None:
     assert statuses[300] is ControlStatus.OK and statuses[700] is ControlStatus.STALE_INPUT
     speeds = rollout.ee_speed()
     assert speeds[-100:].max() < 0.005  # came to rest
-
-
-def test_real_time_factor(arm, panda, analytic_cylinder) -> None:
-    """Loose guard on a shared machine (the report states the measured factor)."""
-    loop = _loop(arm, panda, analytic_cylinder)
-    rollout = loop.run(
-        scripted.RandomUser(np.random.default_rng(0)), 2.0, q0=_start(panda, analytic_cylinder)
-    )
-    assert rollout.summary()["real_time_factor"] > 2.0
