@@ -20,7 +20,7 @@ DEPTH_TOLERANCE = 0.5e-3  # m beyond the wall: near the goal the tube is ~4 mm w
 
 
 def depth_beyond_wall(cylinder, positions: np.ndarray) -> float:
-    """Largest distance (m) beyond the wall of ``cylinder`` along the section ray, over ``positions`` (T, 3)."""
+    """Largest distance (m) beyond the wall of ``cylinder`` along the section ray, over (T, 3) positions."""
     depth = 0.0
     for position in positions[::5]:
         query = cylinder.locate(position)
