@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -74,38 +74,49 @@ def demo(
         typer.echo(_format_summary(name, summary))
         plot_rollout(out / f"rollout_{name}.png", rollout, skill.cylinder, title=f"user: {name}")
 
-    typer.echo(
-        "Correction mode: deform the skill at s = 0.4 by pushing +z for 2 s, then run the adapted skill."
-    )
-    skill.begin_correction(0.4)
-    for _ in range(100):
-        skill.correct(np.array([0.0, 0.0, 1.0]), 0.02)
-    adapted = skill.end_correction()
+    typer.echo("Correction mode in closed loop: drive, trigger, push +z for 0.6 s, trigger, drive on.")
+    correction_rollout, log = _run_correction(setup)
     displacement = np.linalg.norm(skill.directrix_displacement(), axis=1)
-    setup.controller.set_cylinder(adapted)
-    rollout = setup.loop.run(setup.users["along_directrix"], duration, q0=setup.q_start)
-    summary = rollout.summary()
-    report["correction"] = {"max_directrix_displacement_m": float(displacement.max()), "run": summary}
+    adapted = skill.cylinder
+    summary = correction_rollout.summary()
+    report["correction"] = {
+        "phase": log.phase,
+        "updates": log.updates,
+        "max_directrix_displacement_m": float(displacement.max()),
+        "directrix_displacement_at_goal_m": float(displacement[-1]),
+        "run": summary,
+    }
     typer.echo(
-        f"  directrix moved by up to {1e3 * displacement.max():.1f} mm "
-        f"(at the goal: {1e3 * displacement[-1]:.2f} mm)"
+        f"  corrected at s = {log.phase:.2f}: directrix moved by up to {1e3 * displacement.max():.1f} mm "
+        f"(at the goal: {1e3 * displacement[-1]:.2f} mm); section areas kept"
     )
-    typer.echo(_format_summary("adapted, along", summary))
-    adapted_mean = skill.kmp.predict_mean(phases)
+    typer.echo(_format_summary("correction run", summary))
     plot_skill(
         out / "correction.png",
         demos,
         phases,
-        adapted_mean,
+        skill.kmp.predict_mean(phases),
         covariance,
         adapted,
         reference_cylinder=skill.original_cylinder,
-        adapted_mean=adapted_mean,
-        title="Skill adapted in correction mode (red) vs learned (blue area = original sections)",
+        adapted_mean=skill.kmp.predict_mean(phases),
+        title="Skill adapted in correction mode (red) vs learned (dashed area: original sections)",
     )
-    plot_rollout(
-        out / "rollout_adapted.png", rollout, adapted, title="adapted skill, user along the directrix"
-    )
+    plot_rollout(out / "rollout_correction.png", correction_rollout, adapted, title="correction mode run")
+
+    typer.echo("Shared Control Template: approach -> (at the grasp pose: close the gripper) -> lift.")
+    pick_rollout, changes, lift = _run_pick(setup, skill, rng)
+    summary = pick_rollout.summary()
+    report["template"] = {
+        "changes": [{"time_s": c.time, "from": c.source, "to": c.target} for c in changes],
+        "lifted_m": float(pick_rollout.ee_position[-1, 2] - pick_rollout.ee_position[0, 2]),
+        "run": summary,
+    }
+    for change in changes:
+        typer.echo(f"  t = {change.time:.2f} s: {change.source} -> {change.target} ({change.reason})")
+    typer.echo(_format_summary("approach + lift", summary))
+    plot_rollout(out / "rollout_template.png", pick_rollout, lift.cylinder, title="SCT: lift state")
+    rollout = pick_rollout
 
     if html:
         from sctqp.robot.resources import find_model_file
@@ -115,13 +126,71 @@ def demo(
         scene.add_robot(find_model_file("panda/panda.xml"), rollout.q[-1])
         scene.add_cylinder("learned", skill.original_cylinder, colour="blue", opacity=0.2)
         scene.add_cylinder("adapted", adapted, colour="red", opacity=0.2)
-        scene.add_trajectory("end_effector", rollout.ee_position, colour="green")
+        scene.add_cylinder("lift", lift.cylinder, colour="green", opacity=0.25)
+        scene.add_trajectory("pick_end_effector", rollout.ee_position, colour="orange")
+        scene.add_trajectory("correction_end_effector", correction_rollout.ee_position, colour="grey")
         scene.set_camera((1.3, -1.0, 0.9))
         path = scene.save_html(out / "scene.html")
         typer.echo(f"  meshcat scene: {path}")
 
     (out / "report.json").write_text(json.dumps(report, indent=2))
     typer.echo(f"Report: {out / 'report.json'}")
+
+
+def _run_correction(setup: Any) -> tuple[Any, Any]:
+    """Closed-loop correction: forward for 1.5 s, correction (push +z) for 0.6 s, forward again for 5.9 s."""
+    from sctqp.sim.users import ConstantUser
+    from sctqp.supervisors import CorrectionSupervisor
+
+    along = setup.users["along_directrix"]
+    push_up = ConstantUser([0.0, 0.0, 1.0])
+
+    def user(t: float, observation: Any) -> Any:
+        return push_up(t, observation) if 1.5 <= t < 2.1 else along(t, observation)
+
+    supervisor = CorrectionSupervisor(setup.skill, setup.controller, user, triggers=[1.5, 2.1])
+    rollout = setup.loop.run(supervisor, 8.0, q0=setup.q_start)
+    return rollout, supervisor.log[-1]
+
+
+def _run_pick(setup: Any, approach: Any, rng: np.random.Generator) -> tuple[Any, list, Any]:
+    """Approach then lift: a two-state template on the arm, with a lift skill learned at the approach goal."""
+    from sctqp.control.input_mapping import LinearVelocityMapping
+    from sctqp.demos.lift import make_lift_demonstrations
+    from sctqp.skill import Skill
+    from sctqp.supervisors import TemplateSupervisor
+    from sctqp.template import (
+        SharedControlTemplate,
+        TemplateState,
+        Transition,
+        all_of,
+        near_end,
+        phase_reached,
+    )
+
+    approach = Skill(approach.kmp.copy(), name="approach")
+    approach.reset_corrections()
+    lift = Skill.learn(
+        make_lift_demonstrations(rng=rng, start=approach.cylinder.centers[-1]), rng=rng, name="lift"
+    )
+    at_grasp = all_of(phase_reached(0.9), near_end(approach, 0.01))
+    template = SharedControlTemplate(
+        [
+            TemplateState(
+                "approach",
+                approach,
+                LinearVelocityMapping("world"),
+                [Transition("lift", at_grasp, "at the grasp pose")],
+                gripper="open",
+            ),
+            TemplateState("lift", lift, LinearVelocityMapping("world"), gripper="close"),
+        ],
+        initial="approach",
+    )
+    template.attach(setup.controller)
+    supervisor = TemplateSupervisor(template, setup.users["along_directrix"], gripper=setup.arm.set_gripper)
+    rollout = setup.loop.run(supervisor, 8.0, q0=setup.q_start)
+    return rollout, supervisor.changes, lift
 
 
 @app.command()

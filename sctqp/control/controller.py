@@ -17,6 +17,11 @@ multipliers stay below c_slack), the slack is exactly zero and the cylinder is h
 Recovery: outside the cylinder every violated row asks for motion back at ``recovery_speed`` (m/s); if the
 hard joint box prevents it, the slack (at most ``slack_max`` m/s) takes the difference, so the QP stays
 feasible and v = 0 is always feasible when ``slack_max >= recovery_speed + |section velocity|``.
+
+Hot path: the cylinder location (``GeneralizedCylinder.locate_into``), the rows (``CylinderRows``), the
+objective and constraint matrix (``_assemble_objective``), the joint box and the QP's checks are numba
+kernels writing into preallocated buffers; they are compiled (or loaded from numba's on-disk cache) when the
+controller is built. ``last_query`` is built from the tick's location buffer only when read.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from sctqp.control.constraints.cylinder_rows import PAD_UPPER, SLOPE_METHODS, CylinderRows, RowMode
@@ -32,6 +38,13 @@ from sctqp.control.constraints.joint_limits import JointVelocityBox
 from sctqp.control.input_mapping import AngularVelocityMapping, LinearVelocityMapping
 from sctqp.control.qp import QPOutcome, QPSettings, TickQP
 from sctqp.control.status import ControlStatus, InputStatus, StepDiagnostics, StepResult
+from sctqp.cylinder.generalized_cylinder import (
+    LOCATE_SIZE,
+    OUT_LEVEL,
+    OUT_PHASE,
+    query_from_buffer,
+    query_to_buffer,
+)
 from sctqp.errors import InvalidParameterError
 
 
@@ -200,28 +213,24 @@ class SharedController:
         self.rows.upper = self.qp.u  # the rows write their bounds straight into the QP
         self.q_home = np.array(robot.q_home, dtype=np.float64).reshape(nv)
         # preallocated buffers
-        self._weights_with_rotation = np.full((6, 1), cfg.linear_weight)
+        self._weights_with_rotation = np.full(6, cfg.linear_weight)
         self._weights_with_rotation[3:] = cfg.angular_weight
-        self._weights_linear_only = np.full((6, 1), cfg.linear_weight)
+        self._weights_linear_only = np.full(6, cfg.linear_weight)
         self._weights_linear_only[3:] = 0.0
-        # gradient: g_v = -[W J; c I]^T [twist; q_home - q], c = posture_weight * posture_gain
-        self._extended_weighted = np.zeros((6 + nv, nv))
-        self._extended_weighted[6:][np.diag_indices(nv)] = cfg.posture_weight * cfg.posture_gain
-        self._weighted_jacobian = self._extended_weighted[:6]
-        self._extended_weighted_t = self._extended_weighted.T  # a view: follows the weighted Jacobian
-        self._posture_weight = float(cfg.posture_weight)
+        # objective parameters of the assembly kernel (see _assemble_objective)
+        self._objective_params = np.array(
+            [
+                cfg.posture_weight * cfg.posture_gain,
+                cfg.posture_weight,
+                cfg.damping,
+                cfg.singular_damping,
+                cfg.manipulability_threshold,
+            ]
+        )
         self._q_shape = (nv,)
-        self._extended_target = np.zeros(6 + nv)
-        self._twist = self._extended_target[:6]
-        self._posture_error = self._extended_target[6:]
-        self._jjt = np.zeros((3, 3))
-        self._predicted = np.zeros(3)
+        self._twist = np.zeros(6)
         self._linear_des = self._twist[:3]
         self._angular_des = self._twist[3:]
-        self._h_diagonal = self.qp.H.reshape(-1)[0 : nv * (nv + 2) : nv + 2]
-        self._h_task = self.qp.H[:nv, :nv]
-        self._c_task = self.qp.C[:, :nv]
-        self._g_task = self.qp.g[:nv]
         self._l_box_v = self.qp.l_box[:nv]
         self._u_box_v = self.qp.u_box[:nv]
         self.qp.C[:, nv] = -1.0
@@ -229,11 +238,53 @@ class SharedController:
         self.qp.g[nv] = cfg.slack_linear_weight
         self.qp.l_box[nv] = 0.0
         self.qp.u_box[nv] = cfg.slack_max
+        # the tick's cylinder query lives in a flat buffer (GeneralizedCylinder.locate_into); last_query
+        # builds the SectionQuery from it on access
+        self._query_buffer = np.zeros(LOCATE_SIZE)
+        self._tangent_view = self._query_buffer[3:6]
+        self._basis_view = self._query_buffer[6:12].reshape(3, 2)
+        self._query_fresh = False  # the buffer holds the last tick's query
+        self._query_object: Any = None
         self.phase_hint: float | None = None
         self.cylinder = cylinder
         self.section_velocity: np.ndarray | None = None
-        self.last_query: Any = None
         self._last_kinematics: tuple[np.ndarray, np.ndarray] | None = None
+        self._warm_up()
+
+    @property
+    def last_query(self) -> Any:
+        """SectionQuery of the last tick's end-effector position (None before the first tick, after reset)."""
+        if self._query_fresh:
+            self._query_object = query_from_buffer(self._query_buffer)
+            self._query_fresh = False
+        return self._query_object
+
+    @last_query.setter
+    def last_query(self, query: Any) -> None:
+        self._query_fresh = False
+        self._query_object = query
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the tick's kernels for this robot's array types, so that the
+        first tick is not slow. Every buffer written here is rewritten by each tick."""
+        if not hasattr(self.cylinder, "section_table"):
+            return
+        q = self.q_home
+        p, _, jacobian = self.robot.kinematics(q)
+        px, py, pz = (float(v) for v in p)
+        self.cylinder.locate_into(px, py, pz, math.nan, self._query_buffer)
+        self.rows.compute_from_buffer(self.cylinder, self._query_buffer, px, py, pz, None)
+        self.rows.compute_from_buffer(self.cylinder, self._query_buffer, px, py, pz, np.zeros(3))
+        qp = self.qp
+        _assemble_objective(
+            jacobian, self._weights_linear_only, self._twist, q, self.q_home, self._objective_params,
+            self.rows.directions, qp.H, qp.g, qp.C,
+        )  # fmt: skip
+        self.joint_box.compute(q, self._l_box_v, self._u_box_v)
+        _read_answer(qp.x, jacobian, qp.row_excess, np.empty(self.nv), np.empty(3))
+        qp.warm_up()
+        self.rows.forget()
+        self._query_buffer.fill(0.0)
 
     # ------------------------------------------------------------------ public API
     def set_cylinder(self, cylinder: Any, section_velocity: np.ndarray | None = None) -> None:
@@ -324,20 +375,29 @@ class SharedController:
 
     def _step(self, q: Any, command: Any, command_time: float, now: float) -> StepResult:
         nv = self.nv
-        cfg = self.config
         if type(q) is not np.ndarray or q.dtype != np.float64:
             q = np.asarray(q, dtype=np.float64)
-        if q.shape != self._q_shape or not math.isfinite(float(q.sum())):
+        if q.shape != self._q_shape or not math.isfinite(sum(q.tolist())):
             return self._stop(ControlStatus.INVALID_STATE, f"q must be a finite ({nv},) array, got {q!r}")
         p, rotation, jacobian = self.robot.kinematics(q)
+        px, py, pz = p.tolist()
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+            return self._stop(ControlStatus.INVALID_STATE, f"kinematics returned a non-finite position {p!r}")
         cylinder = self.cylinder
-        query = cylinder.locate(p, self.phase_hint)
-        level = float(query.level)
-        phase = float(query.phase)
+        query = self._query_buffer
+        hint = self.phase_hint
+        if hasattr(cylinder, "locate_into"):
+            cylinder.locate_into(px, py, pz, math.nan if hint is None else hint, query)
+        else:  # any other cylinder type with the SectionQuery interface
+            query_to_buffer(cylinder.locate(p, hint), query)
+        level = float(query[OUT_LEVEL])
+        phase = float(query[OUT_PHASE])
+        self._query_fresh = False
+        self._query_object = None
         if not (math.isfinite(level) and math.isfinite(phase)):
             return self._stop(ControlStatus.INVALID_STATE, "cylinder query returned non-finite values")
         self.phase_hint = phase
-        self.last_query = query
+        self._query_fresh = True  # last_query is built from the buffer on access
         self._last_kinematics = (p, jacobian)
 
         # desired twist
@@ -353,57 +413,36 @@ class SharedController:
             command_time,
             now,
             rotation,
-            query.tangent,
-            query.basis,
+            self._tangent_view,
+            self._basis_view,
             self._linear_des,
             self._angular_des,
         )
 
-        # objective: H_vv = J^T W J + (rho + w_post) I,  g_v = -[W J; c I]^T [twist; q_home - q]
+        # constraints (cylinder rows, into qp.u), objective and constraint matrix, joint box
         qp = self.qp
-        jp = jacobian[:3]
-        weights = self._weights_with_rotation if mapping.tracks_orientation else self._weights_linear_only
-        jw = self._weighted_jacobian
-        np.multiply(jacobian, weights, out=jw)
-        np.matmul(jacobian.T, jw, out=self._h_task)
-        jjt = self._jjt
-        np.matmul(jp, jp.T, out=jjt)
-        manipulability = math.sqrt(max(_det3(jjt), 0.0))
-        rho = cfg.damping
-        w0 = cfg.manipulability_threshold
-        if manipulability < w0:
-            ratio = 1.0 - manipulability / w0
-            rho += cfg.singular_damping * ratio * ratio
-        self._h_diagonal += rho + self._posture_weight
-        np.subtract(self.q_home, q, out=self._posture_error)
-        g_task = self._g_task
-        np.matmul(self._extended_weighted_t, self._extended_target, out=g_task)
-        np.negative(g_task, out=g_task)
-
-        # constraints
         rows = self.rows
-        rows.compute(cylinder, query, p, self.section_velocity)
-        np.matmul(rows.directions, jp, out=self._c_task)
+        rows.compute_from_buffer(cylinder, query, px, py, pz, self.section_velocity)
+        weights = self._weights_with_rotation if mapping.tracks_orientation else self._weights_linear_only
+        manipulability, rho = _assemble_objective(
+            jacobian, weights, self._twist, q, self.q_home, self._objective_params, rows.directions,
+            qp.H, qp.g, qp.C,
+        )  # fmt: skip
         self.joint_box.compute(q, self._l_box_v, self._u_box_v)
+        margin = 1.0 - level
 
         outcome = qp.solve()
         if outcome is not QPOutcome.SOLVED:
-            diag = self._diagnostics(query, phase, level, p, manipulability, rho)
+            diag = self._diagnostics(margin, phase, level, p, manipulability, rho)
             if outcome is QPOutcome.NON_FINITE_INPUT:
                 if not (math.isfinite(float(jacobian.sum())) and math.isfinite(float(p.sum()))):
                     return self._stop(
                         ControlStatus.INVALID_STATE, "kinematics returned non-finite values", diag
                     )
             return self._stop(ControlStatus.QP_FAILED, f"QP {outcome.value} ({qp.solver_status})", diag)
-        velocity = qp.x[:nv].copy()
-        slack = float(qp.x[nv])
+        velocity = np.empty(nv)
         predicted = np.empty(3)
-        np.matmul(jp, velocity, out=predicted)
-        # rows at their bound (padded rows have C x - u of about -1e20)
-        active = 0
-        for excess in qp.row_excess.tolist():
-            if excess > -1e-6:
-                active += 1
+        slack, active = _read_answer(qp.x, jacobian, qp.row_excess, velocity, predicted)
         if input_status is InputStatus.OK:
             status = ControlStatus.SLACK_ACTIVE if slack > 1e-7 else ControlStatus.OK
         elif input_status is InputStatus.INVALID:
@@ -413,7 +452,7 @@ class SharedController:
         twist = self._twist.copy()
         diag = StepDiagnostics(
             phase,
-            float(query.margin),
+            margin,
             level,
             slack,
             active,
@@ -430,13 +469,13 @@ class SharedController:
         return StepResult(velocity, status, diag)
 
     def _diagnostics(
-        self, query: Any, phase: float, level: float, p: Any, manipulability: float, rho: float
+        self, margin: float, phase: float, level: float, p: Any, manipulability: float, rho: float
     ) -> StepDiagnostics:
         """Diagnostics of a tick whose QP answer is not used (no slack, velocity or active rows)."""
         qp = self.qp
         return StepDiagnostics(
             phase=phase,
-            margin=float(query.margin),
+            margin=margin,
             level=level,
             iterations=qp.iterations,
             solve_time_s=qp.solve_time_s,
@@ -449,7 +488,82 @@ class SharedController:
         )
 
 
-def _det3(m: np.ndarray) -> float:
-    """Determinant of a (3, 3) array with Python floats."""
-    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+@numba.njit(cache=True)
+def _read_answer(
+    x: np.ndarray, jacobian: np.ndarray, row_excess: np.ndarray, velocity: np.ndarray, predicted: np.ndarray
+) -> tuple[float, int]:
+    """From the accepted answer x = [v; slack] (nv + 1,): velocity (nv,) = v, predicted (3,) = J_p v;
+    returns (slack, number of rows at their bound: C x - u > -1e-6; padded rows sit at about -1e20)."""
+    nv = velocity.shape[0]
+    for j in range(nv):
+        velocity[j] = x[j]
+    for r in range(3):
+        total = 0.0
+        for j in range(nv):
+            total += jacobian[r, j] * x[j]
+        predicted[r] = total
+    active = 0
+    for e in row_excess:
+        if e > -1e-6:
+            active += 1
+    return x[nv], active
+
+
+@numba.njit(cache=True)
+def _assemble_objective(
+    jacobian: np.ndarray,
+    weights: np.ndarray,
+    twist: np.ndarray,
+    q: np.ndarray,
+    q_home: np.ndarray,
+    params: np.ndarray,
+    directions: np.ndarray,
+    hessian: np.ndarray,
+    gradient: np.ndarray,
+    rows: np.ndarray,
+) -> tuple[float, float]:
+    """Write the tick's objective and constraint matrix into the QP's buffers; return (manipulability, rho).
+
+    jacobian (6, nv) [J_p; J_w]; weights (6,) task weights; twist (6,) desired [v; w]; q, q_home (nv,);
+    params: (posture_weight * posture_gain, posture_weight, damping, singular_damping, w0);
+    directions (n_in, 3) row directions G. Writes H[:nv, :nv] = J^T diag(weights) J + (rho + w_post) I,
+    g[:nv] = -(J^T diag(weights) twist + c_post (q_home - q)), C[:, :nv] = G J_p (the slack column stays).
+    """
+    nv = jacobian.shape[1]
+    for a in range(nv):
+        for b in range(a, nv):
+            total = 0.0
+            for k in range(6):
+                total += jacobian[k, a] * weights[k] * jacobian[k, b]
+            hessian[a, b] = total
+            hessian[b, a] = total
+    # position manipulability w = sqrt(det(J_p J_p^T)) and the damping rho that grows as w falls below w0
+    m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+    for a in range(nv):
+        x, y, z = jacobian[0, a], jacobian[1, a], jacobian[2, a]
+        m00 += x * x
+        m01 += x * y
+        m02 += x * z
+        m11 += y * y
+        m12 += y * z
+        m22 += z * z
+    det = m00 * (m11 * m22 - m12 * m12) - m01 * (m01 * m22 - m12 * m02) + m02 * (m01 * m12 - m11 * m02)
+    manipulability = math.sqrt(det if det > 0.0 else 0.0)
+    rho = params[2]
+    w0 = params[4]
+    if manipulability < w0:
+        ratio = 1.0 - manipulability / w0
+        rho += params[3] * ratio * ratio
+    extra = rho + params[1]
+    posture = params[0]
+    for a in range(nv):
+        hessian[a, a] += extra
+        total = 0.0
+        for k in range(6):
+            total += jacobian[k, a] * weights[k] * twist[k]
+        gradient[a] = -(total + posture * (q_home[a] - q[a]))
+    for r in range(directions.shape[0]):
+        gx, gy, gz = directions[r, 0], directions[r, 1], directions[r, 2]
+        for a in range(nv):
+            rows[r, a] = gx * jacobian[0, a] + gy * jacobian[1, a] + gz * jacobian[2, a]
+    return manipulability, rho

@@ -20,10 +20,65 @@ import math
 import time
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import proxsuite
 
 from sctqp.errors import InvalidParameterError
+
+
+@numba.njit(cache=True)
+def _all_finite(values: np.ndarray) -> bool:
+    """True when every entry of the 1-D array is finite."""
+    total = 0.0
+    for v in values:
+        total += v * 0.0  # 0 for finite entries, NaN for NaN or inf (no overflow of the sum)
+    return total == 0.0
+
+
+@numba.njit(cache=True)
+def _check_answer(
+    raw_x: np.ndarray,
+    all_rows: np.ndarray,
+    all_upper: np.ndarray,
+    l_box: np.ndarray,
+    u_box: np.ndarray,
+    tolerance: float,
+    x: np.ndarray,
+    values: np.ndarray,
+    excess: np.ndarray,
+) -> float:
+    """Copy the solver's answer raw_x (n,) into x, write values = [C; I] x, excess = [values - [u; u_box];
+    l_box - x] and return the largest violation (NaN if x is not finite); clip x into the box when the
+    violation is within `tolerance`."""
+    n = x.shape[0]
+    n_all = all_rows.shape[0]
+    finite = True
+    for j in range(n):
+        x[j] = raw_x[j]
+        if not math.isfinite(raw_x[j]):
+            finite = False
+    violation = -math.inf
+    for r in range(n_all):
+        total = 0.0
+        for j in range(n):
+            total += all_rows[r, j] * x[j]
+        values[r] = total
+        e = total - all_upper[r]
+        excess[r] = e
+        if e > violation:
+            violation = e
+    for j in range(n):
+        e = l_box[j] - x[j]
+        excess[n_all + j] = e
+        if e > violation:
+            violation = e
+    if not finite:
+        return math.nan
+    if 0.0 < violation <= tolerance:  # accepted: clip into the hard box
+        for j in range(n):
+            x[j] = max(min(x[j], u_box[j]), l_box[j])
+    return violation
 
 
 class QPOutcome(enum.Enum):
@@ -138,9 +193,24 @@ class TickQP:
         self._status_text: str | None = None
         self.max_violation = 0.0
 
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) the checks' kernels; changes no state."""
+        _all_finite(self._buffer)
+        _check_answer(
+            self.x.copy(),
+            self._all_rows,
+            self._all_upper,
+            self.l_box,
+            self.u_box,
+            self._tolerance,
+            self.x.copy(),
+            self.row_values.copy(),
+            self._excess.copy(),
+        )
+
     def inputs_finite(self) -> bool:
         """True when every entry of H, g, C, l, u, l_box, u_box is finite (one pass over the buffer)."""
-        return math.isfinite(float(self._buffer.sum()))
+        return _all_finite(self._buffer)
 
     def solve(self) -> QPOutcome:
         """Solve the problem currently stored in the attributes; never raises."""
@@ -174,25 +244,24 @@ class TickQP:
         if status != self._solved_status:
             self.solve_time_s = time.perf_counter() - start
             return QPOutcome.NOT_SOLVED
-        x = self.x
-        x[:] = results.x
-        # constraint check on the raw answer (a NaN in x propagates to the max), then clip into the hard box
-        n_all = self.n_in + self.n
-        values = self.row_values
-        excess = self._excess
-        np.matmul(self._all_rows, x, out=values)
-        np.subtract(values, self._all_upper, out=excess[:n_all])
-        np.subtract(self.l_box, x, out=excess[n_all:])
-        violation = float(excess.max())
+        # constraint check on the raw answer (NaN if it is not finite), then clip into the hard box
+        violation = _check_answer(
+            results.x,
+            self._all_rows,
+            self._all_upper,
+            self.l_box,
+            self.u_box,
+            self._tolerance,
+            self.x,
+            self.row_values,
+            self._excess,
+        )
         self.max_violation = violation
         self.solve_time_s = time.perf_counter() - start
         if not violation <= self._tolerance:
             if not math.isfinite(violation):
                 return QPOutcome.NON_FINITE_OUTPUT
             return QPOutcome.CONSTRAINT_VIOLATION
-        if violation > 0.0:  # otherwise x is inside the box already
-            np.minimum(x, self.u_box, out=x)
-            np.maximum(x, self.l_box, out=x)
         return QPOutcome.SOLVED
 
     @property

@@ -44,11 +44,11 @@ section frames turn by at most 3.3 degrees (before: 23 degrees).
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -116,6 +116,288 @@ def _as_float_array(name: str, value: ArrayLike, shape_text: str) -> np.ndarray:
     return array
 
 
+# ------------------------------------------------------------------ compiled point location
+# The numeric core of `GeneralizedCylinder.locate`, compiled with numba over the cylinder's (M, 20) section
+# table (centre (3), tangent (3), e1 (3), w11, w12, w22, t.m, phase, W B^T (6)). `locate` wraps it into a
+# SectionQuery; the controller calls `locate_into` and reads the flat output buffer (no objects per tick).
+
+REGION_CODES: tuple[Region, Region, Region] = ("inside_span", "before_start", "after_end")
+SECTION_TABLE_COLUMNS = 20  # columns of `GeneralizedCylinder.section_table`, see its constructor
+LOCATE_SIZE = 32  # length of the locate output buffer, layout below
+# out[0:3] centre m, out[3:6] unit tangent t, out[6:12] basis B (3, 2) row-major, out[12:16] W (2, 2)
+# row-major, out[16:18] local y, out[18:21] margin gradient, out[21:27] W B^T (2, 3) row-major,
+# out[27] phase, out[28] index, out[29] weight u, out[30] region code (REGION_CODES), out[31] level
+OUT_PHASE, OUT_INDEX, OUT_WEIGHT, OUT_REGION, OUT_LEVEL = 27, 28, 29, 30, 31
+
+
+@numba.njit(cache=True)
+def _interpolated_frame(rows: np.ndarray, i: int, u: float) -> tuple[float, ...]:
+    """Interpolated centre (3), unit tangent (3), e1, e2 (3 each), (w11, w12, w22) between sections i, i+1."""
+    v = 1.0 - u
+    a = rows[i]
+    b = rows[i + 1]
+    mx, my, mz = v * a[0] + u * b[0], v * a[1] + u * b[1], v * a[2] + u * b[2]
+    tx, ty, tz = v * a[3] + u * b[3], v * a[4] + u * b[4], v * a[5] + u * b[5]
+    n = 1.0 / math.sqrt(tx * tx + ty * ty + tz * tz)
+    tx, ty, tz = tx * n, ty * n, tz * n
+    ex, ey, ez = v * a[6] + u * b[6], v * a[7] + u * b[7], v * a[8] + u * b[8]
+    d = ex * tx + ey * ty + ez * tz
+    ex, ey, ez = ex - d * tx, ey - d * ty, ez - d * tz
+    n = 1.0 / math.sqrt(ex * ex + ey * ey + ez * ez)
+    ex, ey, ez = ex * n, ey * n, ez * n
+    fx, fy, fz = ty * ez - tz * ey, tz * ex - tx * ez, tx * ey - ty * ex
+    return (
+        mx, my, mz, tx, ty, tz, ex, ey, ez, fx, fy, fz,
+        v * a[9] + u * b[9], v * a[10] + u * b[10], v * a[11] + u * b[11],
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _segment_root(rows: np.ndarray, px: float, py: float, pz: float, i: int) -> float:
+    """Weight u in [0, 1] with (p - m(u)) . t(u) = 0 for the unnormalised linear interpolation."""
+    a = rows[i]
+    b = rows[i + 1]
+    dx, dy, dz = px - a[0], py - a[1], pz - a[2]
+    gx, gy, gz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    hx, hy, hz = b[3] - a[3], b[4] - a[4], b[5] - a[5]
+    a0 = dx * a[3] + dy * a[4] + dz * a[5]
+    a1 = dx * hx + dy * hy + dz * hz - (gx * a[3] + gy * a[4] + gz * a[5])
+    a2 = -(gx * hx + gy * hy + gz * hz)
+    disc = a1 * a1 - 4.0 * a2 * a0
+    denominator = -a1 + math.sqrt(disc if disc > 0.0 else 0.0)
+    if denominator <= 0.0:
+        return 0.0
+    u = 2.0 * a0 / denominator
+    return 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+
+
+@numba.njit(cache=True)
+def _scalar_level(rows: np.ndarray, px: float, py: float, pz: float, i: int, u: float, chi: float) -> float:
+    """Level of p on the section interpolated at (i, u)."""
+    mx, my, mz, _, _, _, ex, ey, ez, fx, fy, fz, w11, w12, w22 = _interpolated_frame(rows, i, u)
+    dx, dy, dz = px - mx, py - my, pz - mz
+    y1 = dx * ex + dy * ey + dz * ez
+    y2 = dx * fx + dy * fy + dz * fz
+    z1 = w11 * y1 + w12 * y2
+    z2 = w22 * y2
+    return math.sqrt(z1 * z1 + z2 * z2) / chi
+
+
+@numba.njit(cache=True)
+def _plane_distance(rows: np.ndarray, px: float, py: float, pz: float, i: int) -> float:
+    """f_i = p . t_i - t_i . m_i (m): signed distance of p ahead of section plane i."""
+    r = rows[i]
+    return px * r[3] + py * r[4] + pz * r[5] - r[12]
+
+
+@numba.njit(cache=True)
+def _hint_index(rows: np.ndarray, phase: float, uniform_step: float) -> int:
+    """Grid segment index (0 .. M-2) containing `phase` (clamped)."""
+    last = rows.shape[0] - 2
+    if uniform_step > 0.0:
+        position = (phase - rows[0, 13]) / uniform_step
+        if position < 0.0:
+            return 0
+        if position > last:
+            return last
+        return int(position)
+    lo, hi = 0, rows.shape[0]  # bisect right: first section with phase > `phase`
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if phase < rows[mid, 13]:
+            hi = mid
+        else:
+            lo = mid + 1
+    i = lo - 1
+    return 0 if i < 0 else (last if i > last else i)
+
+
+@numba.njit(cache=True)
+def _walk(
+    rows: np.ndarray, px: float, py: float, pz: float, start: int, window: int, end_tolerance: float
+) -> tuple[bool, int, float, int]:
+    """Walk from segment `start` to the nearest decreasing sign change of f: (found, index, weight, region)
+    (region: index into REGION_CODES)."""
+    last = rows.shape[0] - 1
+    i = start
+    f_lo = _plane_distance(rows, px, py, pz, i)
+    f_hi = _plane_distance(rows, px, py, pz, i + 1)
+    steps = 0
+    if f_hi > 0.0:  # the point is ahead of plane i + 1: walk forwards
+        while True:
+            if f_lo >= 0.0 and f_hi <= 0.0:
+                return True, i, _segment_root(rows, px, py, pz, i), 0
+            if i + 1 >= last:
+                return True, last - 1, 1.0, (0 if f_hi <= end_tolerance else 2)
+            if steps >= window:
+                return False, 0, 0.0, 0
+            i += 1
+            steps += 1
+            f_lo = f_hi
+            f_hi = _plane_distance(rows, px, py, pz, i + 1)
+    while True:  # f_hi <= 0: walk backwards until f_lo >= 0
+        if f_lo >= 0.0:
+            return True, i, _segment_root(rows, px, py, pz, i), 0
+        if i <= 0:
+            return True, 0, 0.0, (0 if f_lo >= -end_tolerance else 1)
+        if steps >= window:
+            return False, 0, 0.0, 0
+        i -= 1
+        steps += 1
+        f_hi = f_lo
+        f_lo = _plane_distance(rows, px, py, pz, i)
+
+
+@numba.njit(cache=True)
+def _lowest_crossing(
+    rows: np.ndarray, px: float, py: float, pz: float, end_tolerance: float, chi: float
+) -> tuple[int, float, float, float, float]:
+    """Every decreasing sign change of f on the grid, the lowest level wins.
+
+    Returns (index, weight, level, f_0, f_last): index -1 (level inf) when no section plane holds p; f_0,
+    f_last are the end planes' distances with round-off outside them snapped onto them.
+    """
+    last = rows.shape[0] - 1
+    f_first = _plane_distance(rows, px, py, pz, 0)
+    if f_first < 0.0 and f_first >= -end_tolerance:  # round-off behind the start plane: on it
+        f_first = 0.0
+    f_last = _plane_distance(rows, px, py, pz, last)
+    if f_last > 0.0 and f_last <= end_tolerance:
+        f_last = 0.0
+    best_level, best_index, best_weight = math.inf, -1, 0.0
+    f_lo = f_first
+    for i in range(last):
+        f_hi = f_last if i + 1 == last else _plane_distance(rows, px, py, pz, i + 1)
+        if f_lo >= 0.0 and f_hi <= 0.0:
+            u = _segment_root(rows, px, py, pz, i)
+            level = _scalar_level(rows, px, py, pz, i, u, chi)
+            if best_index < 0 or level < best_level:
+                best_level, best_index, best_weight = level, i, u
+        f_lo = f_hi
+    return best_index, best_weight, best_level, f_first, f_last
+
+
+@numba.njit(cache=True)
+def _global_search(
+    rows: np.ndarray, px: float, py: float, pz: float, end_tolerance: float, chi: float
+) -> tuple[int, float, int]:
+    """Examine every decreasing sign change of f on the grid, lowest level wins: (index, weight, region);
+    on no section plane, the nearer end (before_start or after_end)."""
+    last = rows.shape[0] - 1
+    index, weight, _, f_first, f_last = _lowest_crossing(rows, px, py, pz, end_tolerance, chi)
+    if index >= 0:
+        return index, weight, 0
+    if f_first < 0.0 and f_last > 0.0:  # behind the start plane and ahead of the end plane: nearer cap
+        start_level = _scalar_level(rows, px, py, pz, 0, 0.0, chi)
+        end_level = _scalar_level(rows, px, py, pz, last - 1, 1.0, chi)
+        if start_level <= end_level:
+            return 0, 0.0, 1
+        return last - 1, 1.0, 2
+    if f_first < 0.0:
+        return 0, 0.0, 1
+    return last - 1, 1.0, 2
+
+
+@numba.njit(cache=True)
+def _levels_into(
+    rows: np.ndarray, points: np.ndarray, end_tolerance: float, chi: float, out: np.ndarray
+) -> None:
+    """out (P,): the lowest level of each point (P, 3) over the section planes holding it, inf on none."""
+    for k in range(points.shape[0]):
+        out[k] = _lowest_crossing(rows, points[k, 0], points[k, 1], points[k, 2], end_tolerance, chi)[2]
+
+
+@numba.njit(cache=True)
+def locate_into(
+    rows: np.ndarray,
+    px: float,
+    py: float,
+    pz: float,
+    phase_hint: float,
+    window: int,
+    uniform_step: float,
+    end_tolerance: float,
+    chi: float,
+    out: np.ndarray,
+) -> None:
+    """Locate p on the cylinder with section table `rows` (M, 20); write the result into `out` (LOCATE_SIZE,).
+
+    phase_hint: NaN for none (then a global search). The algorithm is `GeneralizedCylinder.locate`'s.
+    """
+    found = False
+    i, u, region = 0, 0.0, 0
+    if math.isfinite(phase_hint):
+        start = _hint_index(rows, phase_hint, uniform_step)
+        found, i, u, region = _walk(rows, px, py, pz, start, window, end_tolerance)
+    if not found:
+        i, u, region = _global_search(rows, px, py, pz, end_tolerance, chi)
+    mx, my, mz, tx, ty, tz, ex, ey, ez, fx, fy, fz, w11, w12, w22 = _interpolated_frame(rows, i, u)
+    dx, dy, dz = px - mx, py - my, pz - mz
+    y1 = dx * ex + dy * ey + dz * ez
+    y2 = dx * fx + dy * fy + dz * fz
+    z1 = w11 * y1 + w12 * y2
+    z2 = w22 * y2
+    r1x, r1y, r1z = w11 * ex + w12 * fx, w11 * ey + w12 * fy, w11 * ez + w12 * fz  # rows of W B^T
+    r2x, r2y, r2z = w22 * fx, w22 * fy, w22 * fz
+    radius = math.sqrt(z1 * z1 + z2 * z2)
+    if radius > 0.0:
+        g1 = -z1 / (radius * chi)
+        g2 = -z2 / (radius * chi)
+    else:
+        g1 = g2 = 0.0
+    out[0], out[1], out[2], out[3], out[4], out[5] = mx, my, mz, tx, ty, tz
+    out[6], out[7], out[8], out[9], out[10], out[11] = ex, fx, ey, fy, ez, fz
+    out[12], out[13], out[14], out[15] = w11, w12, 0.0, w22
+    out[16], out[17] = y1, y2
+    out[18], out[19], out[20] = g1 * r1x + g2 * r2x, g1 * r1y + g2 * r2y, g1 * r1z + g2 * r2z
+    out[21], out[22], out[23], out[24], out[25], out[26] = r1x, r1y, r1z, r2x, r2y, r2z
+    out[27] = (1.0 - u) * rows[i, 13] + u * rows[i + 1, 13]
+    out[28] = i
+    out[29] = u
+    out[30] = region
+    out[31] = radius / chi
+
+
+def query_from_buffer(out: np.ndarray) -> SectionQuery:
+    """A SectionQuery holding a copy of a `locate_into` output buffer (LOCATE_SIZE,)."""
+    data = out[:27].copy()
+    level = float(out[OUT_LEVEL])
+    region = REGION_CODES[int(out[OUT_REGION])]
+    return SectionQuery(
+        phase=float(out[OUT_PHASE]),
+        index=int(out[OUT_INDEX]),
+        region=region,
+        center=data[0:3],
+        tangent=data[3:6],
+        basis=data[6:12].reshape(3, 2),
+        whitening=data[12:16].reshape(2, 2),
+        local=data[16:18],
+        level=level,
+        margin=1.0 - level,
+        margin_gradient=data[18:21],
+        inside=level <= 1.0 and region == "inside_span",
+        world_whitening=data[21:27].reshape(2, 3),
+        weight=float(out[OUT_WEIGHT]),
+    )
+
+
+def query_to_buffer(query: SectionQuery, out: np.ndarray) -> None:
+    """Write a SectionQuery into a `locate_into` output buffer `out` (LOCATE_SIZE,) (the inverse of
+    `query_from_buffer`; for callers holding a query object)."""
+    out[0:3] = query.center
+    out[3:6] = query.tangent
+    out[6:12] = np.asarray(query.basis).reshape(6)
+    out[12:16] = np.asarray(query.whitening).reshape(4)
+    out[16:18] = query.local
+    out[18:21] = query.margin_gradient
+    out[21:27] = np.asarray(query.world_whitening).reshape(6)
+    out[OUT_PHASE] = query.phase
+    out[OUT_INDEX] = query.index
+    out[OUT_WEIGHT] = query.weight
+    out[OUT_REGION] = REGION_CODES.index(query.region)
+    out[OUT_LEVEL] = query.level
+
+
 class GeneralizedCylinder:
     """A tube of elliptic sections along a directrix, with fast point location and constraint rows.
 
@@ -161,9 +443,9 @@ class GeneralizedCylinder:
         self._plane_offsets = np.einsum("ij,ij->i", tangents, centers)  # t_i . m_i, (M,)
         # points this close (m) to an end plane count as on it (round-off of points built on the plane)
         self._end_tolerance = 1e-12 * max(1.0, float(np.abs(centers).max()))
-        # per-section rows for the scalar query path: centre, tangent, e1, (w11, w12, w22), t.m, phase;
-        # converted to Python floats lazily, only for the few sections a query touches
-        self._row_array = np.concatenate(
+        # per-section table of the compiled query path (SECTION_TABLE_COLUMNS): centre (0:3), tangent (3:6),
+        # e1 (6:9), (w11, w12, w22) (9:12), t.m (12), phase (13), L = W B^T row-major (14:20)
+        self.section_table = np.concatenate(
             [
                 centers,
                 tangents,
@@ -172,11 +454,10 @@ class GeneralizedCylinder:
                 whitenings[:, 1, 1:],
                 self._plane_offsets[:, None],
                 phases[:, None],
+                np.einsum("iab,icb->iac", whitenings, bases).reshape(m, 6),  # L = W B^T, row-major
             ],
             axis=1,
-        )
-        self._rows: list[list[float] | None] = [None] * m
-        self._phase_list: list[float] = phases.tolist()
+        ).astype(np.float64, order="C")
         steps = np.diff(phases)
         uniform = float(np.abs(steps - steps[0]).max()) <= 1e-9 * float(steps[0])
         self._uniform_step = float(steps[0]) if uniform else 0.0  # 0: use bisection for hints
@@ -501,8 +782,8 @@ class GeneralizedCylinder:
 
     def _section_point(self, index: int, weight: float, angle: float) -> np.ndarray:
         """A wall point of the interpolated section (index, weight) at whitened angle `angle`."""
-        frame = self._interpolated_frame(index, weight)
-        (mx, my, mz), _, (e1x, e1y, e1z), (e2x, e2y, e2z), (w11, w12, w22) = frame
+        frame = _interpolated_frame(self.section_table, index, weight)
+        mx, my, mz, _, _, _, e1x, e1y, e1z, e2x, e2y, e2z, w11, w12, w22 = frame
         y2 = self.chi * math.sin(angle) / w22
         y1 = (self.chi * math.cos(angle) - w12 * y2) / w11
         return np.array((mx + y1 * e1x + y2 * e2x, my + y1 * e1y + y2 * e2y, mz + y1 * e1z + y2 * e2z))
@@ -539,250 +820,34 @@ class GeneralizedCylinder:
                 raise InvalidParameterError(f"point must be a finite (3,) position, got {point!r}") from exc
         if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
             raise InvalidParameterError(f"point must be finite, got ({px}, {py}, {pz})")
-        found = None
-        if phase_hint is not None and math.isfinite(phase_hint):
-            found = self._walk(px, py, pz, self._hint_index(float(phase_hint)))
-        if found is None:
-            found = self._global_search(np.array((px, py, pz)))
-        index, weight, region = found
-        return self._measure(px, py, pz, index, weight, region)
+        hint = math.nan if phase_hint is None else float(phase_hint)
+        out = np.empty(LOCATE_SIZE)
+        self.locate_into(px, py, pz, hint, out)
+        return query_from_buffer(out)
 
-    def _row(self, i: int) -> list[float]:
-        """Section i as Python floats: centre (3), tangent (3), e1 (3), w11, w12, w22, t.m, phase."""
-        row = self._rows[i]
-        if row is None:
-            row = self._rows[i] = self._row_array[i].tolist()
-        return row
-
-    def _hint_index(self, phase: float) -> int:
-        """Grid segment index (0 .. M-2) containing `phase` (clamped)."""
-        last = self.n_sections - 2
-        if self._uniform_step > 0.0:
-            i = int((phase - self._phase_list[0]) / self._uniform_step)
-        else:
-            i = bisect.bisect_right(self._phase_list, phase) - 1
-        return 0 if i < 0 else (last if i > last else i)
-
-    def _walk(self, px: float, py: float, pz: float, start: int) -> tuple[int, float, Region] | None:
-        """Scalar walk from segment `start` to the nearest decreasing sign change of f; None if not found."""
-        row = self._row
-        last = self.n_sections - 1
-        i = start
-        _, _, _, tx, ty, tz, _, _, _, _, _, _, off, _ = row(i)
-        f_lo = px * tx + py * ty + pz * tz - off
-        _, _, _, tx, ty, tz, _, _, _, _, _, _, off, _ = row(i + 1)
-        f_hi = px * tx + py * ty + pz * tz - off
-        steps = 0
-        window = self.search_window
-        if f_hi > 0.0:  # the point is ahead of plane i + 1: walk forwards
-            while True:
-                if f_lo >= 0.0 and f_hi <= 0.0:
-                    return i, self._segment_root(px, py, pz, i), "inside_span"
-                if i + 1 >= last:
-                    if f_hi <= self._end_tolerance:
-                        return last - 1, 1.0, "inside_span"
-                    return last - 1, 1.0, "after_end"
-                if steps >= window:
-                    return None
-                i += 1
-                steps += 1
-                f_lo = f_hi
-                _, _, _, tx, ty, tz, _, _, _, _, _, _, off, _ = row(i + 1)
-                f_hi = px * tx + py * ty + pz * tz - off
-        while True:  # f_hi <= 0: walk backwards until f_lo >= 0
-            if f_lo >= 0.0:
-                return i, self._segment_root(px, py, pz, i), "inside_span"
-            if i <= 0:
-                if f_lo >= -self._end_tolerance:
-                    return 0, 0.0, "inside_span"
-                return 0, 0.0, "before_start"
-            if steps >= window:
-                return None
-            i -= 1
-            steps += 1
-            f_hi = f_lo
-            _, _, _, tx, ty, tz, _, _, _, _, _, _, off, _ = row(i)
-            f_lo = px * tx + py * ty + pz * tz - off
-
-    def _segment_root(self, px: float, py: float, pz: float, i: int) -> float:
-        """Weight u in [0, 1] with (p - m(u)) . t(u) = 0 for the unnormalised linear interpolation."""
-        c0x, c0y, c0z, t0x, t0y, t0z = self._row(i)[:6]
-        c1x, c1y, c1z, t1x, t1y, t1z = self._row(i + 1)[:6]
-        dx, dy, dz = px - c0x, py - c0y, pz - c0z
-        gx, gy, gz = c1x - c0x, c1y - c0y, c1z - c0z
-        hx, hy, hz = t1x - t0x, t1y - t0y, t1z - t0z
-        a0 = dx * t0x + dy * t0y + dz * t0z
-        a1 = dx * hx + dy * hy + dz * hz - (gx * t0x + gy * t0y + gz * t0z)
-        a2 = -(gx * hx + gy * hy + gz * hz)
-        disc = a1 * a1 - 4.0 * a2 * a0
-        denominator = -a1 + math.sqrt(disc if disc > 0.0 else 0.0)
-        if denominator <= 0.0:
-            return 0.0
-        u = 2.0 * a0 / denominator
-        return 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-
-    def _global_search(self, point: np.ndarray) -> tuple[int, float, Region]:
-        """Examine every decreasing sign change of f on the grid; lowest level wins."""
-        f = self._snap_ends(self.tangents @ point - self._plane_offsets)
-        candidates = np.flatnonzero((f[:-1] >= 0.0) & (f[1:] <= 0.0))
-        if candidates.size == 1:
-            i = int(candidates[0])
-            return i, self._segment_root(*point.tolist(), i), "inside_span"
-        if 1 < candidates.size <= 16:  # a few: scalar path (numpy overhead dominates)
-            px, py, pz = point.tolist()
-            best_level, best_index, best_weight = math.inf, 0, 0.0
-            for i in candidates.tolist():
-                u = self._segment_root(px, py, pz, i)
-                level = self._scalar_level(px, py, pz, i, u)
-                if level < best_level:
-                    best_level, best_index, best_weight = level, i, u
-            return best_index, best_weight, "inside_span"
-        if candidates.size > 16:
-            weights, levels = self._levels_on_segments(
-                np.broadcast_to(point, (candidates.size, 3)), candidates
-            )
-            best = int(np.argmin(levels))
-            return int(candidates[best]), float(weights[best]), "inside_span"
-        last = self.n_sections - 1
-        if f[0] < 0.0 and f[-1] > 0.0:  # behind the start plane and ahead of the end plane: nearer cap
-            _, start_level = self._levels_on_segments(point[None, :], np.array([0]), np.array([0.0]))
-            _, end_level = self._levels_on_segments(point[None, :], np.array([last - 1]), np.array([1.0]))
-            if start_level[0] <= end_level[0]:
-                return 0, 0.0, "before_start"
-            return last - 1, 1.0, "after_end"
-        if f[0] < 0.0:
-            return 0, 0.0, "before_start"
-        return last - 1, 1.0, "after_end"
-
-    def _scalar_level(self, px: float, py: float, pz: float, i: int, u: float) -> float:
-        """Level of p on the section interpolated at (i, u), Python floats."""
-        (mx, my, mz), _, (ex, ey, ez), (fx, fy, fz), (w11, w12, w22) = self._interpolated_frame(i, u)
-        dx, dy, dz = px - mx, py - my, pz - mz
-        y1 = dx * ex + dy * ey + dz * ez
-        y2 = dx * fx + dy * fy + dz * fz
-        z1 = w11 * y1 + w12 * y2
-        z2 = w22 * y2
-        return math.sqrt(z1 * z1 + z2 * z2) / self.chi
-
-    def _snap_ends(self, f: np.ndarray) -> np.ndarray:
-        """Plane distances f (..., M) with round-off outside the end planes snapped onto them (in place)."""
-        tol = self._end_tolerance
-        first, last = f[..., 0], f[..., -1]
-        first[(first < 0.0) & (first >= -tol)] = 0.0
-        last[(last > 0.0) & (last <= tol)] = 0.0
-        return f
-
-    def _interpolated_frame(self, i: int, u: float) -> tuple[tuple[float, float, float], ...]:
-        """Interpolated (centre, unit tangent, e1, e2, (w11, w12, w22)) between sections i and i + 1."""
-        v = 1.0 - u
-        c0x, c0y, c0z, t0x, t0y, t0z, a0x, a0y, a0z, w0a, w0b, w0c, _, _ = self._row(i)
-        c1x, c1y, c1z, t1x, t1y, t1z, a1x, a1y, a1z, w1a, w1b, w1c, _, _ = self._row(i + 1)
-        mx, my, mz = v * c0x + u * c1x, v * c0y + u * c1y, v * c0z + u * c1z
-        tx, ty, tz = v * t0x + u * t1x, v * t0y + u * t1y, v * t0z + u * t1z
-        n = 1.0 / math.sqrt(tx * tx + ty * ty + tz * tz)
-        tx, ty, tz = tx * n, ty * n, tz * n
-        ex, ey, ez = v * a0x + u * a1x, v * a0y + u * a1y, v * a0z + u * a1z
-        d = ex * tx + ey * ty + ez * tz
-        ex, ey, ez = ex - d * tx, ey - d * ty, ez - d * tz
-        n = 1.0 / math.sqrt(ex * ex + ey * ey + ez * ez)
-        ex, ey, ez = ex * n, ey * n, ez * n
-        fx, fy, fz = ty * ez - tz * ey, tz * ex - tx * ez, tx * ey - ty * ex
-        w = (v * w0a + u * w1a, v * w0b + u * w1b, v * w0c + u * w1c)
-        return (mx, my, mz), (tx, ty, tz), (ex, ey, ez), (fx, fy, fz), w
-
-    def _measure(self, px: float, py: float, pz: float, i: int, u: float, region: Region) -> SectionQuery:
-        """Build the SectionQuery of point p on the section interpolated at (i, u)."""
-        frame = self._interpolated_frame(i, u)
-        (mx, my, mz), (tx, ty, tz), (ex, ey, ez), (fx, fy, fz), (w11, w12, w22) = frame
-        dx, dy, dz = px - mx, py - my, pz - mz
-        y1 = dx * ex + dy * ey + dz * ez
-        y2 = dx * fx + dy * fy + dz * fz
-        z1 = w11 * y1 + w12 * y2
-        z2 = w22 * y2
-        # rows of W B^T
-        r1x, r1y, r1z = w11 * ex + w12 * fx, w11 * ey + w12 * fy, w11 * ez + w12 * fz
-        r2x, r2y, r2z = w22 * fx, w22 * fy, w22 * fz
-        chi = self.chi
-        radius = math.sqrt(z1 * z1 + z2 * z2)
-        level = radius / chi
-        if radius > 0.0:
-            g1 = -z1 / (radius * chi)
-            g2 = -z2 / (radius * chi)
-        else:
-            g1 = g2 = 0.0
-        phases = self._phase_list
-        phase = (1.0 - u) * phases[i] + u * phases[i + 1]
-        data = np.array(
-            (
-                mx, my, mz, tx, ty, tz,
-                ex, fx, ey, fy, ez, fz,
-                w11, w12, 0.0, w22,
-                y1, y2,
-                g1 * r1x + g2 * r2x, g1 * r1y + g2 * r2y, g1 * r1z + g2 * r2z,
-                r1x, r1y, r1z, r2x, r2y, r2z,
-            )
-        )  # fmt: skip
-        return SectionQuery(
-            phase=phase,
-            index=i,
-            region=region,
-            center=data[0:3],
-            tangent=data[3:6],
-            basis=data[6:12].reshape(3, 2),
-            whitening=data[12:16].reshape(2, 2),
-            local=data[16:18],
-            level=level,
-            margin=1.0 - level,
-            margin_gradient=data[18:21],
-            inside=level <= 1.0 and region == "inside_span",
-            world_whitening=data[21:27].reshape(2, 3),
-            weight=u,
+    def locate_into(self, px: float, py: float, pz: float, phase_hint: float, out: np.ndarray) -> None:
+        """`locate` without checks or objects: point (px, py, pz) m as finite floats, phase_hint NaN for none;
+        writes the result into `out` (LOCATE_SIZE,) float64 (layout at LOCATE_SIZE, `query_from_buffer`)."""
+        locate_into(
+            self.section_table,
+            px,
+            py,
+            pz,
+            phase_hint,
+            self.search_window,
+            self._uniform_step,
+            self._end_tolerance,
+            self.chi,
+            out,
         )
-
-    def _levels_on_segments(
-        self, points: np.ndarray, segments: np.ndarray, weights: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Vectorised: interpolation weights and levels of points (K, 3) on segments (K,).
-
-        With `weights` None the weight solves f = 0 on each segment (the segment must bracket a root).
-        """
-        i0, i1 = segments, segments + 1
-        c0, c1 = self.centers[i0], self.centers[i1]
-        t0, t1 = self.tangents[i0], self.tangents[i1]
-        if weights is None:
-            d = points - c0
-            g = c1 - c0
-            h = t1 - t0
-            a0 = np.einsum("ij,ij->i", d, t0)
-            a1 = np.einsum("ij,ij->i", d, h) - np.einsum("ij,ij->i", g, t0)
-            a2 = -np.einsum("ij,ij->i", g, h)
-            disc = np.maximum(a1 * a1 - 4.0 * a2 * a0, 0.0)
-            denominator = -a1 + np.sqrt(disc)
-            safe = denominator > 0.0
-            weights = np.where(safe, 2.0 * a0 / np.where(safe, denominator, 1.0), 0.0)
-            weights = np.clip(weights, 0.0, 1.0)
-        u = weights[:, None]
-        v = 1.0 - u
-        center = v * c0 + u * c1
-        tangent = v * t0 + u * t1
-        tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
-        e1 = v * self.bases[i0, :, 0] + u * self.bases[i1, :, 0]
-        e1 -= np.einsum("ij,ij->i", e1, tangent)[:, None] * tangent
-        e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-        e2 = np.cross(tangent, e1)
-        w = v[:, :, None] * self.whitenings[i0] + u[:, :, None] * self.whitenings[i1]
-        offset = points - center
-        y1 = np.einsum("ij,ij->i", offset, e1)
-        y2 = np.einsum("ij,ij->i", offset, e2)
-        z1 = w[:, 0, 0] * y1 + w[:, 0, 1] * y2
-        z2 = w[:, 1, 1] * y2
-        return weights, np.sqrt(z1 * z1 + z2 * z2) / self.chi
 
     def levels(self, points: ArrayLike, *, chunk: int = 4096) -> np.ndarray:
         """(P,) level of each point on its section (lowest over all sections whose plane holds it).
 
-        Points on no section plane (behind the start or beyond the end) get +inf. Vectorised in chunks.
+        Points on no section plane (behind the start or beyond the end) get +inf. Compiled (the same kernel as
+        `locate`'s global search); `chunk` is accepted for compatibility and unused.
         """
+        del chunk
         pts = _as_float_array("points", points, "(P, 3)")
         if pts.ndim == 1 and pts.shape == (3,):
             pts = pts[None, :]
@@ -790,17 +855,8 @@ class GeneralizedCylinder:
             raise InvalidParameterError(f"points must have shape (P, 3), got {pts.shape}")
         if not np.isfinite(pts).all():
             raise InvalidParameterError("points must be finite; found NaN or inf")
-        result = np.full(pts.shape[0], np.inf)
-        for start in range(0, pts.shape[0], chunk):
-            block = pts[start : start + chunk]
-            f = self._snap_ends(block @ self.tangents.T - self._plane_offsets)  # (K, M)
-            rows, segments = np.nonzero((f[:, :-1] >= 0.0) & (f[:, 1:] <= 0.0))
-            if rows.size == 0:
-                continue
-            _, lv = self._levels_on_segments(block[rows], segments)
-            best = np.full(block.shape[0], np.inf)
-            np.minimum.at(best, rows, lv)
-            result[start : start + chunk] = best
+        result = np.empty(pts.shape[0])
+        _levels_into(self.section_table, np.ascontiguousarray(pts), self._end_tolerance, self.chi, result)
         return result
 
     def contains(self, points: ArrayLike) -> np.ndarray:

@@ -33,14 +33,14 @@ narrows (measured: up to 1.3 in a 20 s run on a learned cylinder with a user pus
 The slope (``slope="analytic"``, default) is d z / d t, the change of the whitened section coordinates
 z = L(s) (p - m(s)), L = W B^T, per metre of motion along the tangent, by implicit differentiation of the
 section condition f(p, s) = (p - m(s)) . t~(s) = 0 on the located segment [i, i + 1] with L, m and the
-unnormalised tangent t~ linear in the interpolation weight u (per-segment differences of the cylinder's public
-arrays ``centers``, ``tangents``, ``bases``, ``whitenings``, cached per cylinder):
+unnormalised tangent t~ linear in the interpolation weight u (differences of consecutive rows of the
+cylinder's ``section_table``: centres, tangents and L = W B^T):
 
     du/dt = |t~| / (|t~| (dm . t) - (p - m) . dt~),   dz/dt = (dL (p - m) - L dm) du/dt
 
 (dm, dt~, dL: differences of section i + 1 and i). ``slope="difference"`` instead locates p + tangent_step t
-(one extra cylinder query, about 10 us a tick) and takes the forward difference; both agree to first order in
-the segment length (tested). The slope is discarded where the section does not move smoothly with p: where
+(one extra cylinder location, about 1 us a tick) and takes the forward difference; both agree to first order
+in the segment length (tested). The slope is discarded where the section does not move smoothly with p: where
 du/dt <= 0 or the phase would move faster than ``max_phase_jump`` per ``tangent_step`` (0.01 per 0.2 mm: the
 sections are wider than the directrix's bend radius, the cylinder folds onto itself and the level is not a
 smooth function of p, so no linearisation is reliable), and outside the span. The slope may be reused while p
@@ -51,6 +51,10 @@ level reach 1.028 in a fold of a learned cylinder, where the slope changes quick
 errors of the real (or simulated) arm.
 
 Inactive rows are padded (G = 0, r = PAD_UPPER) so the row count is fixed at construction.
+
+The rows are computed by the numba kernel ``rows_into`` from the flat location buffer of
+``GeneralizedCylinder.locate_into`` (``compute`` packs a SectionQuery into one); parameters live in a float
+vector (``P_*`` indices) so that the tick's call passes few arguments.
 """
 
 from __future__ import annotations
@@ -59,12 +63,275 @@ import enum
 import math
 from typing import Any
 
+import numba
 import numpy as np
 
+from sctqp.cylinder.generalized_cylinder import (
+    LOCATE_SIZE,
+    OUT_INDEX,
+    OUT_PHASE,
+    OUT_REGION,
+    OUT_WEIGHT,
+    locate_into,
+    query_to_buffer,
+)
 from sctqp.errors import InvalidParameterError
 
 PAD_UPPER = 1.0e20  # upper bound of an inactive row (never binding)
 SLOPE_METHODS = ("analytic", "difference")  # how the rows' tangential slope is obtained
+
+
+# ------------------------------------------------------------------ compiled rows
+# Parameter vector of `rows_into` (float64), written once by CylinderRows (chi per cylinder):
+P_MODE, P_N_SIDES, P_GAIN, P_RECOVERY, P_CHI, P_WALL_SCALE, P_COS_HALF = 0, 1, 2, 3, 4, 5, 6
+P_TANGENT_STEP, P_SLOPE, P_MAX_JUMP, P_REUSE_SQ = 7, 8, 9, 10  # tangent_step NaN: no slope; slope 0 analytic
+P_END_CAP, P_END_PHASE, P_START_CAP, P_START_PHASE, P_CAP_MARGIN = 11, 12, 13, 14, 15
+P_WINDOW, P_UNIFORM_STEP, P_END_TOLERANCE = 16, 17, 18  # the cylinder's search settings (difference slope)
+P_NORMALS = 20  # polygon normals a_k = (cos, sin) at P_NORMALS + 2 k
+# state vector: [0] slope cached (1/0), [1:4] where, [4:6] the slope dz/dt; [8:8+LOCATE_SIZE] probe scratch
+STATE_SIZE = 8 + LOCATE_SIZE
+
+
+@numba.njit(cache=True)
+def _whitened(query: np.ndarray) -> tuple[float, float]:
+    """z = W y (2,) of a locate buffer."""
+    return (
+        query[12] * query[16] + query[13] * query[17],
+        query[14] * query[16] + query[15] * query[17],
+    )
+
+
+@numba.njit(cache=True)
+def _analytic_slope(
+    table: np.ndarray, query: np.ndarray, px: float, py: float, pz: float, step: float, max_jump: float
+) -> tuple[bool, float, float]:
+    """Implicit-differentiation dz/dt on the located segment (module docstring): (ok, dz1/dt, dz2/dt)."""
+    m = table.shape[0]
+    i = int(query[OUT_INDEX])
+    u = query[OUT_WEIGHT]
+    if u >= 1.0 - 1e-9 and i + 2 < m:
+        i, u = i + 1, 0.0  # on section i + 1 itself: the slope ahead (motion along +t) is segment i + 1's
+    if i < 0 or i + 1 >= m:
+        return False, 0.0, 0.0
+    a = table[i]
+    b = table[i + 1]
+    v = 1.0 - u
+    ox, oy, oz = px - query[0], py - query[1], pz - query[2]  # p - m
+    tx, ty, tz = query[3], query[4], query[5]
+    gx, gy, gz = b[0] - a[0], b[1] - a[1], b[2] - a[2]  # dm / du
+    hx, hy, hz = b[3] - a[3], b[4] - a[4], b[5] - a[5]  # dt~ / du
+    wx, wy, wz = v * a[3] + u * b[3], v * a[4] + u * b[4], v * a[5] + u * b[5]  # t~(u)
+    t_norm = math.sqrt(wx * wx + wy * wy + wz * wz)
+    denominator = t_norm * (gx * tx + gy * ty + gz * tz) - (ox * hx + oy * hy + oz * hz)
+    if not denominator > 0.0:  # f does not decrease through the section: a fold, or degenerate
+        return False, 0.0, 0.0
+    du_dt = t_norm / denominator
+    if abs(du_dt * (b[13] - a[13])) * step > max_jump:
+        return False, 0.0, 0.0  # the phase would jump: sections wider than the bend radius (a fold)
+    dz1 = (b[14] - a[14]) * ox + (b[15] - a[15]) * oy + (b[16] - a[16]) * oz
+    dz1 -= query[21] * gx + query[22] * gy + query[23] * gz
+    dz2 = (b[17] - a[17]) * ox + (b[18] - a[18]) * oy + (b[19] - a[19]) * oz
+    dz2 -= query[24] * gx + query[25] * gy + query[26] * gz
+    d0 = dz1 * du_dt
+    d1 = dz2 * du_dt
+    if not (math.isfinite(d0) and math.isfinite(d1)):
+        return False, 0.0, 0.0
+    return True, d0, d1
+
+
+@numba.njit(cache=True)
+def _difference_slope(
+    table: np.ndarray,
+    query: np.ndarray,
+    px: float,
+    py: float,
+    pz: float,
+    params: np.ndarray,
+    probe: np.ndarray,
+) -> tuple[bool, float, float]:
+    """Forward difference of z over one extra location at p + tangent_step t: (ok, dz1/dt, dz2/dt)."""
+    step = params[P_TANGENT_STEP]
+    locate_into(
+        table,
+        px + step * query[3],
+        py + step * query[4],
+        pz + step * query[5],
+        query[OUT_PHASE],
+        int(params[P_WINDOW]),
+        params[P_UNIFORM_STEP],
+        params[P_END_TOLERANCE],
+        params[P_CHI],
+        probe,
+    )
+    if probe[OUT_REGION] != 0.0 or abs(probe[OUT_PHASE] - query[OUT_PHASE]) > params[P_MAX_JUMP]:
+        return False, 0.0, 0.0  # the end of the span, or a fold (sections wider than the bend radius)
+    a0, a1 = _whitened(probe)
+    b0, b1 = _whitened(query)
+    inv = 1.0 / step
+    d0 = (a0 - b0) * inv
+    d1 = (a1 - b1) * inv
+    if not (math.isfinite(d0) and math.isfinite(d1)):
+        return False, 0.0, 0.0
+    return True, d0, d1
+
+
+@numba.njit(cache=True)
+def _tangent_derivative(
+    table: np.ndarray,
+    query: np.ndarray,
+    px: float,
+    py: float,
+    pz: float,
+    params: np.ndarray,
+    state: np.ndarray,
+) -> tuple[bool, float, float]:
+    """dz/dt (2,) per metre along the tangent, reused within the reuse distance: (ok, dz1/dt, dz2/dt)."""
+    if query[OUT_REGION] != 0.0 or not math.isfinite(params[P_TANGENT_STEP]):
+        return False, 0.0, 0.0
+    reuse_sq = params[P_REUSE_SQ]
+    if reuse_sq > 0.0:
+        if state[0] != 0.0:
+            dx, dy, dz = px - state[1], py - state[2], pz - state[3]
+            if dx * dx + dy * dy + dz * dz < reuse_sq:
+                return True, state[4], state[5]
+        state[0] = 0.0
+    if params[P_SLOPE] == 0.0:
+        ok, d0, d1 = _analytic_slope(table, query, px, py, pz, params[P_TANGENT_STEP], params[P_MAX_JUMP])
+    else:
+        ok, d0, d1 = _difference_slope(table, query, px, py, pz, params, state[8 : 8 + LOCATE_SIZE])
+    if reuse_sq > 0.0 and ok:
+        state[0] = 1.0
+        state[1], state[2], state[3], state[4], state[5] = px, py, pz, d0, d1
+    return ok, d0, d1
+
+
+@numba.njit(cache=True)
+def _cap_row(
+    directions: np.ndarray,
+    upper: np.ndarray,
+    k: int,
+    active: bool,
+    ax: float,
+    ay: float,
+    az: float,
+    b: float,
+    px: float,
+    py: float,
+    pz: float,
+    params: np.ndarray,
+    section_velocity: np.ndarray,
+    has_velocity: bool,
+) -> None:
+    """Row k for the cap plane a . p <= b (normalised), or padding when inactive or degenerate."""
+    an = math.sqrt(ax * ax + ay * ay + az * az)
+    if not active or an < 1e-12 or not math.isfinite(an) or not math.isfinite(b):
+        directions[k, 0] = directions[k, 1] = directions[k, 2] = 0.0
+        upper[k] = PAD_UPPER
+        return
+    inv = 1.0 / an
+    ux, uy, uz = ax * inv, ay * inv, az * inv
+    directions[k, 0], directions[k, 1], directions[k, 2] = ux, uy, uz
+    dist = b * inv - ux * px - uy * py - uz * pz - params[P_CAP_MARGIN]
+    r = max(params[P_GAIN] * dist, -params[P_RECOVERY])
+    if has_velocity:
+        r += ux * section_velocity[0] + uy * section_velocity[1] + uz * section_velocity[2]
+    upper[k] = r
+
+
+@numba.njit(cache=True)
+def rows_into(
+    table: np.ndarray,
+    query: np.ndarray,
+    px: float,
+    py: float,
+    pz: float,
+    section_velocity: np.ndarray,
+    has_velocity: bool,
+    params: np.ndarray,
+    state: np.ndarray,
+    directions: np.ndarray,
+    upper: np.ndarray,
+) -> None:
+    """Fill directions (n_rows, 3) and upper (n_rows,) for p on the cylinder with section table `table`
+    (M, 20) and locate buffer `query` (LOCATE_SIZE,); params / state as laid out above."""
+    gain = params[P_GAIN]
+    v_rec = params[P_RECOVERY]
+    chi = params[P_CHI]
+    r1x, r1y, r1z, r2x, r2y, r2z = query[21], query[22], query[23], query[24], query[25], query[26]
+    tx, ty, tz = query[3], query[4], query[5]
+    dx, dy, dz = px - query[0], py - query[1], pz - query[2]
+    z1 = r1x * dx + r1y * dy + r1z * dz
+    z2 = r2x * dx + r2y * dy + r2z * dz
+    ok, s1, s2 = _tangent_derivative(table, query, px, py, pz, params, state)
+    if params[P_MODE] == 0.0:
+        # row k: a_k . L (p - m) <= chi cos(pi / n), a_k the unit polygon normals, L = W B^T (2, 3),
+        # z = L (p - m):
+        # direction a_k (L + dz/dt t^T) / |a_k L|, distance (chi cos(pi/n) - a_k . z) / |a_k L|
+        n_sides = int(params[P_N_SIDES])
+        g0 = r1x * r1x + r1y * r1y + r1z * r1z
+        g1 = r1x * r2x + r1y * r2y + r1z * r2z
+        g2 = r2x * r2x + r2y * r2y + r2z * r2z
+        if ok:  # the section moves with p along the tangent: row k gains a_k . dz/dt / |a_k L| along t
+            l1x, l1y, l1z = r1x + s1 * tx, r1y + s1 * ty, r1z + s1 * tz
+            l2x, l2y, l2z = r2x + s2 * tx, r2y + s2 * ty, r2z + s2 * tz
+        else:
+            l1x, l1y, l1z, l2x, l2y, l2z = r1x, r1y, r1z, r2x, r2y, r2z
+        wall = chi * params[P_WALL_SCALE] * params[P_COS_HALF]
+        for k in range(n_sides):
+            c = params[P_NORMALS + 2 * k]
+            s = params[P_NORMALS + 2 * k + 1]
+            inv_norm = 1.0 / math.sqrt(c * c * g0 + 2.0 * c * s * g1 + s * s * g2)
+            ex = (c * l1x + s * l2x) * inv_norm
+            ey = (c * l1y + s * l2y) * inv_norm
+            ez = (c * l1z + s * l2z) * inv_norm
+            directions[k, 0], directions[k, 1], directions[k, 2] = ex, ey, ez
+            r = max(gain * (wall - (c * z1 + s * z2)) * inv_norm, -v_rec)
+            if has_velocity:
+                r += ex * section_velocity[0] + ey * section_velocity[1] + ez * section_velocity[2]
+            upper[k] = r
+        k = n_sides
+    else:
+        # barrier h = chi^2 - |z|^2 (wall pulled in to level 1 - wall_margin), grad h = -2 L^T z (+ slope t)
+        wall_scale = params[P_WALL_SCALE]
+        z1, z2 = _whitened(query)
+        h = chi * chi - (z1 * z1 + z2 * z2)
+        if wall_scale != 1.0:
+            h -= chi * chi * (1.0 - wall_scale * wall_scale)
+        gx = -2.0 * (z1 * r1x + z2 * r2x)
+        gy = -2.0 * (z1 * r1y + z2 * r2y)
+        gz = -2.0 * (z1 * r1z + z2 * r2z)
+        if ok:  # d h / d t = -2 z . dz/dt (the section moves with p along the tangent)
+            slope = -2.0 * (z1 * s1 + z2 * s2)
+            gx += slope * tx
+            gy += slope * ty
+            gz += slope * tz
+        gnorm = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if gnorm < 1e-12 or not math.isfinite(gnorm):
+            directions[0, 0] = directions[0, 1] = directions[0, 2] = 0.0
+            upper[0] = PAD_UPPER
+        else:
+            inv = 1.0 / gnorm
+            ex, ey, ez = -gx * inv, -gy * inv, -gz * inv
+            directions[0, 0], directions[0, 1], directions[0, 2] = ex, ey, ez
+            r = max(gain * h * inv, -v_rec)
+            if has_velocity:
+                r += ex * section_velocity[0] + ey * section_velocity[1] + ez * section_velocity[2]
+            upper[0] = r
+        k = 1
+    region = query[OUT_REGION]
+    phase = query[OUT_PHASE]
+    last = table.shape[0] - 1
+    if params[P_END_CAP] != 0.0:  # end plane t(1) . p <= t(1) . m(1)
+        active = region == 2.0 or phase >= params[P_END_PHASE]
+        e = table[last]
+        _cap_row(directions, upper, k, active, e[3], e[4], e[5], e[12], px, py, pz, params,
+                 section_velocity, has_velocity)  # fmt: skip
+        k += 1
+    if params[P_START_CAP] != 0.0:  # start plane -t(0) . p <= -t(0) . m(0)
+        active = region == 1.0 or phase <= params[P_START_PHASE]
+        s0 = table[0]
+        _cap_row(directions, upper, k, active, -s0[3], -s0[4], -s0[5], -s0[12], px, py, pz, params,
+                 section_velocity, has_velocity)  # fmt: skip
 
 
 class RowMode(enum.Enum):
@@ -126,20 +393,12 @@ class CylinderRows:
         if tangent_step is not None and not (math.isfinite(tangent_step) and tangent_step > 0.0):
             raise InvalidParameterError(f"tangent_step must be > 0 (m) or None, got {tangent_step}")
         self.tangent_step = None if tangent_step is None else float(tangent_step)
-        self.max_phase_jump = 0.01  # per tangent_step: more means the probe crossed a fold of the cylinder
         if slope not in SLOPE_METHODS:
             raise InvalidParameterError(f"slope must be one of {list(SLOPE_METHODS)}, got {slope!r}")
         self.slope = slope
-        self._segment_cylinder: Any = None  # the cylinder whose per-section data are cached
-        self._segment_rows: list[list[float] | None] = []
-        self._cap_cylinder: Any = None  # the cylinder whose (constant) cap planes are cached
-        self._caps: list[tuple[float, float, float, float] | None] = [None, None]
-        self._cap_padded = [False, False]  # cap row written as padding on the last tick (end, start)
         if not (math.isfinite(slope_reuse_distance) and slope_reuse_distance >= 0.0):
             raise InvalidParameterError(f"slope_reuse_distance must be >= 0 (m), got {slope_reuse_distance}")
-        self.reuse_distance_sq = float(slope_reuse_distance) ** 2
-        self._slope_cache: tuple[float, float, float, tuple[float, float]] | None = None
-        self._slope_cylinder: Any = None
+        self._reuse_distance = float(slope_reuse_distance)
         if not (math.isfinite(wall_margin) and 0.0 <= wall_margin < 1.0):
             raise InvalidParameterError(f"wall_margin must be in [0, 1) (level units), got {wall_margin}")
         self.wall_margin = float(wall_margin)
@@ -150,30 +409,47 @@ class CylinderRows:
         self.directions = np.zeros((self.n_rows, 3))
         self.upper = np.full(self.n_rows, PAD_UPPER)
         angles = 2.0 * math.pi * np.arange(self.n_sides) / self.n_sides
-        cos, sin = np.cos(angles), np.sin(angles)
-        self._polygon_normals = np.ascontiguousarray(np.stack([cos, sin], axis=1))  # (n, 2) unit a_k
-        # |a_k^T L|^2 = (cos^2, 2 cos sin, sin^2) . (r1.r1, r1.r2, r2.r2) for L = [r1; r2]
-        self._gram_weights = np.ascontiguousarray(np.stack([cos * cos, 2.0 * cos * sin, sin * sin], axis=1))
-        self._cos_half_angle = math.cos(math.pi / self.n_sides)
-        # [-gain a_k, gain chi cos(pi/n) (1 - wall_margin)] @ [z1, z2, 1]: the rows' distances times gain
-        self._affine = np.zeros((self.n_sides, 3))
-        self._affine[:, :2] = -self.gain * self._polygon_normals
-        self._affine_chi: float | None = None  # the chi the constant column was computed for
-        self._gram = np.zeros(3)
-        self._whitened = np.array([0.0, 0.0, 1.0])
-        self._sloped = np.zeros((2, 3))  # L + (dz/dt) t^T: the rows' directions before normalisation
-        self._sloped_flat = self._sloped.reshape(-1)
-        self._inv_norms = np.zeros(self.n_sides)
-        self._inv_norms_column = self._inv_norms.reshape(-1, 1)
-        self._raw = np.zeros((self.n_sides, 3))
-        self._tmp = np.zeros(self.n_sides)
-        self._probe = np.zeros(3)
+        self._params = np.zeros(P_NORMALS + 2 * self.n_sides)
+        self._params[P_NORMALS::2] = np.cos(angles)  # unit polygon normals a_k
+        self._params[P_NORMALS + 1 :: 2] = np.sin(angles)
+        self._params[P_MODE] = 0.0 if self.mode is RowMode.POLYTOPE else 1.0
+        self._params[P_N_SIDES] = self.n_sides
+        self._params[P_GAIN] = self.gain
+        self._params[P_RECOVERY] = self.recovery_speed
+        self._params[P_WALL_SCALE] = self._wall_scale
+        self._params[P_COS_HALF] = math.cos(math.pi / self.n_sides)
+        self._params[P_TANGENT_STEP] = math.nan if self.tangent_step is None else self.tangent_step
+        self._params[P_SLOPE] = float(SLOPE_METHODS.index(self.slope))
+        self._params[P_MAX_JUMP] = 0.01
+        self._params[P_REUSE_SQ] = self._reuse_distance**2
+        self._params[P_END_CAP] = float(self.end_cap)
+        self._params[P_END_PHASE] = self.end_cap_phase
+        self._params[P_START_CAP] = float(self.start_cap)
+        self._params[P_START_PHASE] = self.start_cap_phase
+        self._params[P_CAP_MARGIN] = self.cap_margin
+        self._state = np.zeros(STATE_SIZE)
+        self._params_cylinder: Any = None  # the cylinder whose chi and search settings are in _params
+        self._query_buffer = np.zeros(LOCATE_SIZE)
+        self._no_velocity = np.zeros(3)
+
+    @property
+    def max_phase_jump(self) -> float:
+        """Phase change per ``tangent_step`` above which the slope is dropped (a fold of the cylinder)."""
+        return float(self._params[P_MAX_JUMP])
+
+    @max_phase_jump.setter
+    def max_phase_jump(self, value: float) -> None:
+        self._params[P_MAX_JUMP] = float(value)
+
+    @property
+    def reuse_distance_sq(self) -> float:
+        """Squared slope reuse distance, m^2."""
+        return float(self._params[P_REUSE_SQ])
 
     def pad(self) -> None:
         """Make every row inactive."""
         self.directions.fill(0.0)
         self.upper.fill(PAD_UPPER)
-        self._cap_padded = [False, False]
 
     def compute(
         self,
@@ -187,274 +463,63 @@ class CylinderRows:
         cylinder: a GeneralizedCylinder; query: its SectionQuery for ``position``;
         section_velocity: (3,) m/s velocity of the section, or None for a static cylinder.
         """
-        gain = self.gain
-        v_rec = self.recovery_speed
-        px = float(position[0])
-        py = float(position[1])
-        pz = float(position[2])
-        if self.mode is RowMode.POLYTOPE:
-            # row k: a_k . L (p - m) <= chi cos(pi / n), a_k the unit 2-D polygon normals, L = W B^T (2, 3),
-            # z = L (p - m): unit direction a_k L / |a_k L| (plus the tangential slope), distance
-            # (chi cos(pi/n) - a_k . z) / |a_k L|
-            (r1x, r1y, r1z), (r2x, r2y, r2z) = query.world_whitening.tolist()
-            mx, my, mz = query.center.tolist()
-            dx, dy, dz = px - mx, py - my, pz - mz
-            z1 = r1x * dx + r1y * dy + r1z * dz
-            z2 = r2x * dx + r2y * dy + r2z * dz
-            gram = self._gram
-            gram[0] = r1x * r1x + r1y * r1y + r1z * r1z
-            gram[1] = r1x * r2x + r1y * r2y + r1z * r2z
-            gram[2] = r2x * r2x + r2y * r2y + r2z * r2z
-            inv_norms = self._inv_norms
-            np.matmul(self._gram_weights, gram, out=inv_norms)
-            np.power(inv_norms, -0.5, out=inv_norms)
-            slope = None
-            if self.tangent_step is not None:
-                slope = self._tangent_derivative(cylinder, query, px, py, pz)
-            sloped = self._sloped_flat
-            if slope is None:
-                sloped[0] = r1x
-                sloped[1] = r1y
-                sloped[2] = r1z
-                sloped[3] = r2x
-                sloped[4] = r2y
-                sloped[5] = r2z
-            else:
-                # the section moves with p along the tangent: row k gains a_k . dz/dt / |a_k L| along t
-                s1, s2 = slope
-                tx, ty, tz = query.tangent.tolist()
-                sloped[0] = r1x + s1 * tx
-                sloped[1] = r1y + s1 * ty
-                sloped[2] = r1z + s1 * tz
-                sloped[3] = r2x + s2 * tx
-                sloped[4] = r2y + s2 * ty
-                sloped[5] = r2z + s2 * tz
-            d = self.directions[: self.n_sides]
-            np.matmul(self._polygon_normals, self._sloped, out=self._raw)
-            np.multiply(self._raw, self._inv_norms_column, out=d)
-            chi = cylinder.chi
-            if chi != self._affine_chi:  # the constant column: gain chi (1 - wall_margin) cos(pi / n)
-                self._affine[:, 2] = gain * chi * self._wall_scale * self._cos_half_angle
-                self._affine_chi = chi
-            whitened = self._whitened
-            whitened[0] = z1
-            whitened[1] = z2
-            up = self.upper[: self.n_sides]
-            np.matmul(self._affine, whitened, out=up)  # gain (chi cos(pi/n) - a_k . z)
-            up *= inv_norms
-            np.maximum(up, -v_rec, out=up)
-            if section_velocity is not None:
-                np.matmul(d, section_velocity, out=self._tmp)
-                up += self._tmp
-        else:
-            grad, h = cylinder.barrier_row(query)
-            gx, gy, gz = grad.tolist()
-            if self._wall_scale != 1.0:  # h for the wall pulled in to level 1 - wall_margin
-                h = float(h) - cylinder.chi**2 * (1.0 - self._wall_scale**2)
-            if self.tangent_step is not None:
-                dz = self._tangent_derivative(cylinder, query, px, py, pz)
-                if dz is not None:
-                    # d h / d t = -2 z . dz/dt (the section moves with p along the tangent)
-                    z1, z2 = self._whitened_of(query)
-                    slope = -2.0 * (z1 * dz[0] + z2 * dz[1])
-                    tx, ty, tz = query.tangent.tolist()
-                    gx += slope * tx
-                    gy += slope * ty
-                    gz += slope * tz
-            gnorm = math.sqrt(gx * gx + gy * gy + gz * gz)
-            d = self.directions
-            if gnorm < 1e-12 or not math.isfinite(gnorm):
-                d[0, 0] = d[0, 1] = d[0, 2] = 0.0
-                self.upper[0] = PAD_UPPER
-            else:
-                inv = 1.0 / gnorm
-                d[0, 0] = -gx * inv
-                d[0, 1] = -gy * inv
-                d[0, 2] = -gz * inv
-                r = max(gain * float(h) * inv, -v_rec)
-                if section_velocity is not None:
-                    r += (
-                        d[0, 0] * float(section_velocity[0])
-                        + d[0, 1] * float(section_velocity[1])
-                        + d[0, 2] * float(section_velocity[2])
-                    )
-                self.upper[0] = r
-        k = self.n_main
-        if self.end_cap:
-            active = query.region == "after_end" or query.phase >= self.end_cap_phase
-            self._cap_row(k, 0, active, cylinder, cylinder.end_cap_row, query, px, py, pz, section_velocity)
-            k += 1
-        if self.start_cap:
-            active = query.region == "before_start" or query.phase <= self.start_cap_phase
-            self._cap_row(k, 1, active, cylinder, cylinder.start_cap_row, query, px, py, pz, section_velocity)
+        query_to_buffer(query, self._query_buffer)
+        px, py, pz = (float(v) for v in position)
+        self.compute_from_buffer(cylinder, self._query_buffer, px, py, pz, section_velocity)
 
-    @staticmethod
-    def _whitened_of(query: Any) -> tuple[float, float]:
-        (w00, w01), (w10, w11) = query.whitening.tolist()
-        y0, y1 = query.local.tolist()
-        return w00 * y0 + w01 * y1, w10 * y0 + w11 * y1
+    def compute_from_buffer(
+        self,
+        cylinder: Any,
+        query: np.ndarray,
+        px: float,
+        py: float,
+        pz: float,
+        section_velocity: np.ndarray | None = None,
+    ) -> None:
+        """`compute` for a `GeneralizedCylinder.locate_into` buffer `query` (LOCATE_SIZE,) and p = (px, py,
+        pz) m (the control tick's entry: no query object)."""
+        if cylinder is not self._params_cylinder:
+            self._use_cylinder(cylinder)
+        has_velocity = section_velocity is not None
+        rows_into(
+            cylinder.section_table,
+            query,
+            px,
+            py,
+            pz,
+            section_velocity if has_velocity else self._no_velocity,
+            has_velocity,
+            self._params,
+            self._state,
+            self.directions,
+            self.upper,
+        )
+
+    def _use_cylinder(self, cylinder: Any) -> None:
+        """Load the cylinder's chi and search settings into the kernel parameters; drop the cached slope."""
+        params = self._params
+        params[P_CHI] = float(cylinder.chi)
+        params[P_WINDOW] = float(cylinder.search_window)
+        params[P_UNIFORM_STEP] = float(cylinder._uniform_step)
+        params[P_END_TOLERANCE] = float(cylinder._end_tolerance)
+        self._state[0] = 0.0
+        self._params_cylinder = cylinder
 
     def _tangent_derivative(
         self, cylinder: Any, query: Any, px: float, py: float, pz: float
     ) -> tuple[float, float] | None:
         """d z / d t (2,): whitened section coordinates' change per metre along the tangent (see the module
         docstring); None outside the span or where the section does not move smoothly with p."""
-        if query.region != "inside_span":
-            return None
-        reuse = self.reuse_distance_sq > 0.0
-        if reuse:
-            cache = self._slope_cache
-            if cache is not None and cylinder is self._slope_cylinder:
-                cx, cy, cz, slope = cache
-                dx, dy, dz = px - cx, py - cy, pz - cz
-                if dx * dx + dy * dy + dz * dz < self.reuse_distance_sq:
-                    return slope
-            self._slope_cache = None
-            self._slope_cylinder = cylinder
-        if self.slope == "analytic":
-            slope = self._analytic_slope(cylinder, query, px, py, pz)
-        else:
-            slope = self._difference_slope(cylinder, query, px, py, pz)
-        if reuse and slope is not None:
-            self._slope_cache = (px, py, pz, slope)
-        return slope
-
-    def _segment_row(self, cylinder: Any, i: int) -> list[float]:
-        """Section i as Python floats: L = W B^T (6, row-major), centre (3), tangent (3), phase (1).
-
-        Computed lazily for the sections a tick touches and cached per cylinder, so that a cylinder swapped
-        in every tick (a correction in progress) costs two sections, not the whole grid."""
-        if cylinder is not self._segment_cylinder:
-            self._segment_rows = [None] * int(cylinder.n_sections)
-            self._segment_cylinder = cylinder
-        row = self._segment_rows[i]
-        if row is None:
-            (w11, w12), (w21, w22) = cylinder.whitenings[i].tolist()
-            (e1x, e2x), (e1y, e2y), (e1z, e2z) = cylinder.bases[i].tolist()
-            row = [
-                w11 * e1x + w12 * e2x,
-                w11 * e1y + w12 * e2y,
-                w11 * e1z + w12 * e2z,
-                w21 * e1x + w22 * e2x,
-                w21 * e1y + w22 * e2y,
-                w21 * e1z + w22 * e2z,
-                *cylinder.centers[i].tolist(),
-                *cylinder.tangents[i].tolist(),
-                float(cylinder.phases[i]),
-            ]
-            self._segment_rows[i] = row
-        return row
-
-    def _analytic_slope(
-        self, cylinder: Any, query: Any, px: float, py: float, pz: float
-    ) -> tuple[float, float] | None:
-        i = int(query.index)
-        u = float(query.weight)
-        if u >= 1.0 - 1e-9 and i + 2 < cylinder.n_sections:
-            i, u = i + 1, 0.0  # on section i + 1 itself: the slope ahead (motion along +t) is segment i + 1's
-        if i < 0 or i + 1 >= cylinder.n_sections:
-            return None
-        a = self._segment_row(cylinder, i)
-        b = self._segment_row(cylinder, i + 1)
-        v = 1.0 - u
-        (l11, l12, l13), (l21, l22, l23) = query.world_whitening.tolist()
-        mx, my, mz = query.center.tolist()
-        tx, ty, tz = query.tangent.tolist()
-        ox, oy, oz = px - mx, py - my, pz - mz  # p - m
-        gx, gy, gz = b[6] - a[6], b[7] - a[7], b[8] - a[8]  # dm / du
-        hx, hy, hz = b[9] - a[9], b[10] - a[10], b[11] - a[11]  # dt~ / du
-        wx, wy, wz = v * a[9] + u * b[9], v * a[10] + u * b[10], v * a[11] + u * b[11]  # t~(u)
-        t_norm = math.sqrt(wx * wx + wy * wy + wz * wz)
-        denominator = t_norm * (gx * tx + gy * ty + gz * tz) - (ox * hx + oy * hy + oz * hz)
-        if not denominator > 0.0:  # f does not decrease through the section: a fold, or degenerate
-            return None
-        du_dt = t_norm / denominator
-        if abs(du_dt * (b[12] - a[12])) * self.tangent_step > self.max_phase_jump:  # type: ignore[operator]
-            return None  # the phase would jump: sections wider than the bend radius (a fold)
-        dz1 = (b[0] - a[0]) * ox + (b[1] - a[1]) * oy + (b[2] - a[2]) * oz - (l11 * gx + l12 * gy + l13 * gz)
-        dz2 = (b[3] - a[3]) * ox + (b[4] - a[4]) * oy + (b[5] - a[5]) * oz - (l21 * gx + l22 * gy + l23 * gz)
-        d0 = dz1 * du_dt
-        d1 = dz2 * du_dt
-        if not (math.isfinite(d0) and math.isfinite(d1)):
-            return None
-        return d0, d1
-
-    def _difference_slope(
-        self, cylinder: Any, query: Any, px: float, py: float, pz: float
-    ) -> tuple[float, float] | None:
-        step = self.tangent_step
-        assert step is not None
-        tx, ty, tz = query.tangent.tolist()
-        probe = self._probe
-        probe[0] = px + step * tx
-        probe[1] = py + step * ty
-        probe[2] = pz + step * tz
-        ahead = cylinder.locate(probe, query.phase)
-        if ahead.region != "inside_span" or abs(ahead.phase - query.phase) > self.max_phase_jump:
-            return (
-                None  # the end of the span, or a fold of the cylinder (sections wider than the bend radius)
-            )
-        a0, a1 = self._whitened_of(ahead)
-        b0, b1 = self._whitened_of(query)
-        inv = 1.0 / step
-        d0 = (a0 - b0) * inv
-        d1 = (a1 - b1) * inv
-        if not (math.isfinite(d0) and math.isfinite(d1)):
-            return None
-        return d0, d1
+        if cylinder is not self._params_cylinder:
+            self._use_cylinder(cylinder)
+        query_to_buffer(query, self._query_buffer)
+        ok, d0, d1 = _tangent_derivative(
+            cylinder.section_table, self._query_buffer, px, py, pz, self._params, self._state
+        )
+        return (d0, d1) if ok else None
 
     def forget(self) -> None:
-        """Drop the cached slope, segment differences and cap planes (call when the cylinder is replaced or
-        deformed; a new cylinder object is detected by identity anyway)."""
-        self._slope_cache = None
-        self._slope_cylinder = None
-        self._segment_cylinder = None
-        self._cap_cylinder = None
-        self._cap_padded = [False, False]
-
-    def _cap_row(
-        self,
-        k: int,
-        which: int,
-        active: bool,
-        cylinder: Any,
-        row_function: Any,
-        query: Any,
-        px: float,
-        py: float,
-        pz: float,
-        section_velocity: np.ndarray | None,
-    ) -> None:
-        """Row k for the cap plane ``which`` (0 end, 1 start); the plane a . p <= b of a cylinder is constant
-        (the span's end planes), so its unit normal and offset are cached per cylinder."""
-        d = self.directions
-        if not active:
-            if self._cap_padded[which]:
-                return  # padded on the last tick already (pad() and forget() clear this)
-            d[k, 0] = d[k, 1] = d[k, 2] = 0.0
-            self.upper[k] = PAD_UPPER
-            self._cap_padded[which] = True
-            return
-        self._cap_padded[which] = False
-        if cylinder is not self._cap_cylinder:
-            self._cap_cylinder = cylinder
-            self._caps = [None, None]
-        plane = self._caps[which]
-        if plane is None:
-            a, b = row_function(query)
-            ax, ay, az = (float(v) for v in np.asarray(a, dtype=np.float64).reshape(3))
-            an = math.sqrt(ax * ax + ay * ay + az * az)
-            if an < 1e-12 or not math.isfinite(an) or not math.isfinite(float(b)):
-                d[k, 0] = d[k, 1] = d[k, 2] = 0.0
-                self.upper[k] = PAD_UPPER
-                return
-            inv = 1.0 / an
-            plane = self._caps[which] = (ax * inv, ay * inv, az * inv, float(b) * inv)
-        ux, uy, uz, offset = plane
-        d[k] = plane[:3]
-        dist = offset - ux * px - uy * py - uz * pz - self.cap_margin
-        r = max(self.gain * dist, -self.recovery_speed)
-        if section_velocity is not None:
-            vx, vy, vz = section_velocity.tolist()
-            r += ux * vx + uy * vy + uz * vz
-        self.upper[k] = r
+        """Drop the cached slope and cylinder settings (call when the cylinder is replaced or deformed; a new
+        cylinder object is detected by identity anyway)."""
+        self._state[0] = 0.0
+        self._params_cylinder = None

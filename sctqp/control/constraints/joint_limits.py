@@ -14,9 +14,34 @@ always feasible.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from sctqp.errors import InvalidParameterError
+
+
+@numba.njit(cache=True)
+def joint_box_into(
+    q: np.ndarray,
+    low_offset: np.ndarray,
+    high_offset: np.ndarray,
+    v_max: np.ndarray,
+    gain: float,
+    lower_out: np.ndarray,
+    upper_out: np.ndarray,
+) -> None:
+    """lower = -clip(gain q + low_offset, 0, v_max), upper = clip(high_offset - gain q, 0, v_max), all (nv,);
+    low_offset = -gain (q_min + margin), high_offset = gain (q_max - margin)."""
+    for j in range(q.shape[0]):
+        gq = gain * q[j]
+        below = gq + low_offset[j]
+        above = high_offset[j] - gq
+        vm = v_max[j]
+        if gq != gq:  # NaN q: NaN bounds (the QP's finite check rejects them)
+            lower_out[j] = upper_out[j] = gq
+            continue
+        lower_out[j] = -(vm if below > vm else (below if below > 0.0 else 0.0))
+        upper_out[j] = vm if above > vm else (above if above > 0.0 else 0.0)
 
 
 class JointVelocityBox:
@@ -61,17 +86,10 @@ class JointVelocityBox:
         self.gain = float(gain)
         self._low_target = q_min + margin
         self._high_target = q_max - margin
-        self._neg_v_max = -v_max
         self.lower = np.zeros_like(q_min)
         self.upper = np.zeros_like(q_min)
-        # both bounds as one (2, nv) problem: row 0 is -lower = clip(gain (q - low), 0, v_max), row 1 is
-        # upper = clip(gain (high - q), 0, v_max)
-        self._signed_gain = np.array([[self.gain], [-self.gain]])
-        self._offsets = np.stack([-self.gain * self._low_target, self.gain * self._high_target])
-        self._v_max_rows = np.stack([v_max, v_max])
-        self._rows = np.zeros((2, q_min.shape[0]))
-        self._negated_lower = self._rows[0]
-        self._upper_row = self._rows[1]
+        self.low_offset = -self.gain * self._low_target  # (nv,) rad/s
+        self.high_offset = self.gain * self._high_target  # (nv,) rad/s
 
     @property
     def nv(self) -> int:
@@ -79,13 +97,7 @@ class JointVelocityBox:
 
     def compute(self, q: np.ndarray, lower_out: np.ndarray, upper_out: np.ndarray) -> None:
         """Write the velocity bounds (nv,) for configuration q (nv,) into lower_out and upper_out."""
-        rows = self._rows
-        np.multiply(self._signed_gain, q, out=rows)
-        rows += self._offsets
-        np.maximum(rows, 0.0, out=rows)
-        np.minimum(rows, self._v_max_rows, out=rows)
-        np.negative(self._negated_lower, out=lower_out)
-        np.copyto(upper_out, self._upper_row)
+        joint_box_into(q, self.low_offset, self.high_offset, self.v_max, self.gain, lower_out, upper_out)
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return copies of (lower, upper) (nv,) for q (nv,) (convenience, not for the hot path)."""
