@@ -16,7 +16,8 @@ app = typer.Typer(add_completion=False, help="Shared control skills for assistiv
 def _format_summary(name: str, summary: dict) -> str:
     counts = ", ".join(f"{k}={v}" for k, v in summary["status_counts"].items())
     return (
-        f"  {name:<22} max level {summary['max_level']:.4f}  min margin {summary['min_margin']:+.4f}  "
+        f"  {name:<22} max level {summary['max_level']:.4f} "
+        f"(beyond the wall {1e3 * summary.get('max_depth_beyond_wall_m', 0.0):.2f} mm)  "
         f"max EE speed {1e3 * summary['max_ee_speed']:6.1f} mm/s  joint-limit excess "
         f"{summary['max_joint_limit_violation']:.1e} rad  "
         f"real-time x{summary['real_time_factor']:.1f}  [{counts}]"
@@ -70,6 +71,7 @@ def demo(
     for name, user in setup.users.items():
         rollout = setup.loop.run(user, duration, q0=setup.q_start)
         summary = rollout.summary()
+        summary["max_depth_beyond_wall_m"] = rollout.depth_beyond_wall(skill.cylinder)
         report["runs"][name] = summary  # type: ignore[index]
         typer.echo(_format_summary(name, summary))
         plot_rollout(out / f"rollout_{name}.png", rollout, skill.cylinder, title=f"user: {name}")
@@ -79,6 +81,8 @@ def demo(
     displacement = np.linalg.norm(skill.directrix_displacement(), axis=1)
     adapted = skill.cylinder
     summary = correction_rollout.summary()
+    resumed = slice(round(log.end_time / correction_rollout.control_period), None)
+    summary["max_depth_beyond_wall_m"] = correction_rollout.depth_beyond_wall(adapted, resumed)
     report["correction"] = {
         "phase": log.phase,
         "updates": log.updates,
@@ -95,18 +99,21 @@ def demo(
         out / "correction.png",
         demos,
         phases,
-        skill.kmp.predict_mean(phases),
+        skill.kmp.predict_mean_without_corrections(phases),
         covariance,
         adapted,
         reference_cylinder=skill.original_cylinder,
         adapted_mean=skill.kmp.predict_mean(phases),
-        title="Skill adapted in correction mode (red) vs learned (dashed area: original sections)",
+        reference_label="learned (before the correction)",
+        title="Skill adapted in correction mode: adapted mean (red), learned mean (blue)",
     )
     plot_rollout(out / "rollout_correction.png", correction_rollout, adapted, title="correction mode run")
 
     typer.echo("Shared Control Template: approach -> (at the grasp pose: close the gripper) -> lift.")
     pick_rollout, changes, lift = _run_pick(setup, skill, rng)
     summary = pick_rollout.summary()
+    lifting = slice(round(changes[0].time / pick_rollout.control_period) + 500, None) if changes else slice(0)
+    summary["max_depth_beyond_wall_m"] = pick_rollout.depth_beyond_wall(lift.cylinder, lifting)
     report["template"] = {
         "changes": [{"time_s": c.time, "from": c.source, "to": c.target} for c in changes],
         "lifted_m": float(pick_rollout.ee_position[-1, 2] - pick_rollout.ee_position[0, 2]),

@@ -96,6 +96,19 @@ class Rollout:
             return np.zeros(0)
         return np.linalg.norm(np.diff(self.ee_position, axis=0), axis=1) / self.control_period
 
+    def depth_beyond_wall(self, cylinder: Any, ticks: slice = slice(None)) -> float:
+        """Largest distance (m, >= 0) of the logged end-effector beyond ``cylinder``'s wall over ``ticks``.
+
+        Measured in each point's section along the ray from the section centre: |y| (1 - 1 / level) where
+        level > 1. Points behind the start or beyond the end cap are measured in the first or last section.
+        """
+        depth = 0.0
+        for position in self.ee_position[ticks]:
+            query = cylinder.locate(position)
+            if query.level > 1.0:
+                depth = max(depth, math.hypot(*query.local) * (1.0 - 1.0 / query.level))
+        return depth
+
     def summary(self) -> dict[str, Any]:
         """max_level, min_margin, max_ee_speed (m/s), status_counts {name: count}, max_joint_limit_violation
         (rad), max_slack (m/s), median/p99 solve time (s), simulated_time_s, wall_time_s, real_time_factor."""

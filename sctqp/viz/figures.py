@@ -33,6 +33,7 @@ def plot_skill(
     *,
     reference_cylinder: GeneralizedCylinder | None = None,
     adapted_mean: np.ndarray | None = None,
+    reference_label: str = "from raw demos",
     title: str = "Learned shared-control skill",
 ) -> Path:
     """Write a figure of the demonstrations, the KMP mean and covariance, and the cylinder.
@@ -46,7 +47,8 @@ def plot_skill(
         cylinder: the generalized cylinder derived from the KMP.
         reference_cylinder: optional second cylinder (e.g. built from the raw demonstrations) whose section
             area is drawn for comparison.
-        adapted_mean: optional (Q, 3) deformed mean (correction mode) drawn in the 3-D view.
+        adapted_mean: optional (Q, 3) deformed mean (correction mode) drawn in the 3-D view and over phase.
+        reference_label: legend of ``reference_cylinder``'s area curve.
         title: figure title.
 
     Returns:
@@ -89,6 +91,8 @@ def plot_skill(
             ax.plot((t - t[0]) / (t[-1] - t[0]), demo.positions[:, axis], color="0.6", lw=0.7)
         ax.fill_between(phases, mean[:, axis] - 2 * std[:, axis], mean[:, axis] + 2 * std[:, axis], alpha=0.3)
         ax.plot(phases, mean[:, axis], color="tab:blue", lw=2)
+        if adapted_mean is not None:
+            ax.plot(phases, adapted_mean[:, axis], color="tab:red", lw=1.5)
         ax.set_ylabel(f"{_AXIS_NAMES[axis]} [m]")
         if axis == 0:
             ax.set_title("KMP mean ± 2σ over phase")
@@ -103,7 +107,7 @@ def plot_skill(
             reference_cylinder.section_areas() * 1e4,
             color="tab:orange",
             ls="--",
-            label="from raw demos",
+            label=reference_label,
         )
     ax_area.set_xlabel("phase s")
     ax_area.set_ylabel("section area [cm²]")
