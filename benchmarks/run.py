@@ -37,9 +37,9 @@ def measure(function: Callable[[], object], *, repeats: int, warmup: int = 5) ->
 
 def bench_kmp(quick: bool) -> dict[str, object]:
     """KMP prediction, correction update and via-point costs across N."""
-    from sctqp.cylinder import GeneralizedCylinder
     from sctqp.demos import make_approach_demonstrations
     from sctqp.learning import KMP
+    from sctqp.skill import Skill
 
     rng = np.random.default_rng(0)
     demos = make_approach_demonstrations(8, rng=rng)
@@ -49,19 +49,17 @@ def bench_kmp(quick: bool) -> dict[str, object]:
     for n_ref in sizes:
         kmp = KMP.fit(demos, n_phases=n_ref, rng=np.random.default_rng(1))
         repeats = 30 if n_ref >= 500 else 100
-        predict = measure(lambda kmp=kmp: kmp.predict(phases), repeats=repeats)
+        # a new phase grid every call: predict_covariance caches its last answer per grid
+        grids = iter([phases * (1.0 - 1e-12 * i) for i in range(repeats + 10)])
+        predict = measure(lambda kmp=kmp, grids=grids: kmp.predict(next(grids)), repeats=repeats)
         hats = iter(np.random.default_rng(2).uniform(0.05, 0.95, size=100000))
+        skill = Skill(kmp.copy(), n_sections=200)
 
-        covariance = kmp.predict_covariance(phases)
-
-        def correction_update(
-            kmp: KMP = kmp, hats: Iterator[float] = hats, covariance: np.ndarray = covariance
-        ) -> None:
-            kmp.clear_corrections()
-            kmp.start_correction(float(next(hats)))
-            kmp.apply_correction_command(np.array([1.0, 0.0, 0.0]), 0.01)
-            mean = kmp.predict_mean(phases)
-            GeneralizedCylinder.from_trajectory(phases, mean, covariance)
+        def correction_update(skill: Skill = skill, hats: Iterator[float] = hats) -> None:
+            # the path the correction mode runs: new s_hat, deformed mean, cylinder regenerated (from_kmp)
+            skill.reset_corrections()
+            skill.begin_correction(float(next(hats)))
+            skill.correct(np.array([1.0, 0.0, 0.0]), 0.01)
 
         correction = measure(correction_update, repeats=repeats)
         kmp.clear_corrections()
