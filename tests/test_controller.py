@@ -325,3 +325,24 @@ def test_wall_margin_pulls_the_wall_in(panda, cylinder, mode) -> None:
     top = 0.95 * (np.cos(np.pi / 8) if mode == "polytope" else 1.0)
     assert levels.max() <= 0.95 + 1e-3
     assert levels[-1] > top - 0.01
+
+
+def test_end_cap_is_active_near_the_end_even_where_the_directrix_has_stopped_moving() -> None:
+    """Demonstrations that come to rest give a directrix that barely moves over its last phases: a point at
+    the end cap may be located at a phase below ``end_cap_phase``. The cap row must still be active there
+    (gated by distance along the directrix), else it switches on and off between ticks (wrist chatter)."""
+    from sctqp.control.constraints.cylinder_rows import PAD_UPPER, CylinderRows
+    from sctqp.cylinder import GeneralizedCylinder
+
+    phases = np.linspace(0.0, 1.0, 200)
+    progress = 1.0 - (1.0 - phases) ** 8  # reaches the goal long before s = 1
+    means = np.stack([0.3 + 0.3 * progress, 0.0 * phases, 0.5 - 0.2 * progress], axis=1)
+    covariances = np.broadcast_to(1e-4 * np.eye(3), (200, 3, 3))
+    cylinder = GeneralizedCylinder.from_trajectory(phases, means, covariances)
+    end = cylinder.centers[-1] - 0.001 * cylinder.tangents[-1]
+    query = cylinder.locate(end)
+    assert query.phase < 0.9  # the case that used to switch the cap off
+    for gate, active in ((0.05, True), (0.0, False)):
+        rows = CylinderRows("polytope", end_cap_phase=0.9, cap_distance=gate)
+        rows.compute(cylinder, query, end)
+        assert bool(rows.upper[rows.n_main] < PAD_UPPER) == active

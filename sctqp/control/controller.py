@@ -54,8 +54,8 @@ class ControllerConfig:
 
     dt: control period (s). row_mode: "polytope" (inscribed n-gon, ``n_sides`` rows) or "barrier" (one row).
     row_gain: rate (1/s) at which the distance to the wall may close (<= 1/dt). recovery_speed: m/s back
-    inside when outside. end_cap / end_cap_phase, start_cap / start_cap_phase, cap_margin (m): the cap
-    planes of the span (see ``constraints.cylinder_rows``). tangent_step (m or None): None disables the rows'
+    inside when outside. end_cap / end_cap_phase, start_cap / start_cap_phase, cap_distance (m),
+    cap_margin (m): the cap planes of the span (see ``constraints.cylinder_rows``). tangent_step (m or None): None disables the rows'
     dependence on the moving section; otherwise the scale of its fold test (and the forward-difference step of
     slope_method "difference"). slope_method: "analytic" (per-segment derivative, no extra cylinder query) or
     "difference" (one extra cylinder query per tick).
@@ -76,6 +76,7 @@ class ControllerConfig:
     end_cap_phase: float = 0.9
     start_cap: bool = True
     start_cap_phase: float = 0.1
+    cap_distance: float = 0.05
     cap_margin: float = 0.002
     tangent_step: float | None = 0.0002
     slope_method: str = "analytic"
@@ -203,6 +204,7 @@ class SharedController:
             end_cap_phase=cfg.end_cap_phase,
             start_cap=cfg.start_cap,
             start_cap_phase=cfg.start_cap_phase,
+            cap_distance=cfg.cap_distance,
             cap_margin=cfg.cap_margin,
             tangent_step=cfg.tangent_step,
             wall_margin=cfg.wall_margin,

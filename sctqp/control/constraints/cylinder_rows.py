@@ -20,9 +20,13 @@ is the discrete "p + J_p v dt stays inside" condition; smaller gains slow down b
 Outside the cylinder (b_k - A_k p < 0) the row asks for motion back inside at ``recovery_speed`` (m/s)
 at most, so recovery speed is bounded; the slack keeps the QP feasible when the joint limits (which stay hard)
 prevent even that, at a cost (see ``ControllerConfig``). Cap rows (same form): the end cap
-t(1) . p <= t(1) . m(1) - cap_margin once the phase is past ``end_cap_phase`` or the point is after the end,
-and the start cap -t(0) . p <= -t(0) . m(0) - cap_margin before ``start_cap_phase`` (``cap_margin`` m keeps
-the end effector, including tracking overshoot, inside the span).
+t(1) . p <= t(1) . m(1) - cap_margin once the phase is past ``end_cap_phase``, or the section is within
+``cap_distance`` m of the end along the directrix, or the point is after the end; the start cap
+-t(0) . p <= -t(0) . m(0) - cap_margin likewise before ``start_cap_phase`` or within ``cap_distance`` of the
+start (``cap_margin`` m keeps the end effector, including tracking overshoot, inside the span). The distance
+gate matters where the directrix barely moves over its last phases (demonstrations that come to rest): an end
+effector resting at the cap then sits well inside the gate, so the cap row cannot switch on and off between
+ticks (which made the wrist chatter).
 
 Moving sections. The section of p changes as p moves along the tangent, and in a curved or narrowing cylinder
 that changes the level too; with ``tangent_step`` set, the rows get their tangential slope, so they bound the
@@ -358,6 +362,7 @@ class CylinderRows:
         end_cap_phase: float = 0.9,
         start_cap: bool = True,
         start_cap_phase: float = 0.1,
+        cap_distance: float = 0.05,
         cap_margin: float = 0.002,
         tangent_step: float | None = 0.0002,
         wall_margin: float = 0.0,
@@ -385,6 +390,9 @@ class CylinderRows:
         self.n_sides = int(n_sides)
         self.gain = float(gain)
         self.recovery_speed = float(recovery_speed)
+        if not (math.isfinite(cap_distance) and cap_distance >= 0.0):
+            raise InvalidParameterError(f"cap_distance must be >= 0 (m), got {cap_distance}")
+        self.cap_distance = float(cap_distance)
         self.end_cap = bool(end_cap)
         self.end_cap_phase = float(end_cap_phase)
         self.start_cap = bool(start_cap)
@@ -502,6 +510,13 @@ class CylinderRows:
         params[P_WINDOW] = float(cylinder.search_window)
         params[P_UNIFORM_STEP] = float(cylinder._uniform_step)
         params[P_END_TOLERANCE] = float(cylinder._end_tolerance)
+        # cap gates: the configured phase, widened to the phases within cap_distance of either end
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(cylinder.centers, axis=0), axis=1))])
+        phases = cylinder.phases
+        near_end = float(np.interp(arc[-1] - self.cap_distance, arc, phases))
+        near_start = float(np.interp(self.cap_distance, arc, phases))
+        params[P_END_PHASE] = min(self.end_cap_phase, near_end)
+        params[P_START_PHASE] = max(self.start_cap_phase, near_start)
         self._state[0] = 0.0
         self._params_cylinder = cylinder
 
