@@ -132,4 +132,3 @@ def test_correction_mode_deforms_the_skill_holds_the_arm_and_resumes_on_the_adap
 def test_correction_triggers_must_increase(approach_skill: Skill) -> None:
     with pytest.raises(InvalidParameterError, match="strictly increasing"):
         CorrectionSupervisor(approach_skill, None, ConstantUser([0, 0, 0]), triggers=[2.0, 1.0])
-
