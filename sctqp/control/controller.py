@@ -54,11 +54,11 @@ class ControllerConfig:
 
     dt: control period (s). row_mode: "polytope" (inscribed n-gon, ``n_sides`` rows) or "barrier" (one row).
     row_gain: rate (1/s) at which the distance to the wall may close (<= 1/dt). recovery_speed: m/s back
-    inside when outside. end_cap / end_cap_phase, start_cap / start_cap_phase, cap_distance (m),
-    cap_margin (m): the cap planes of the span (see ``constraints.cylinder_rows``). tangent_step (m or None):
-    None disables the rows' dependence on the moving section; otherwise the scale of its fold test (and the
-    forward-difference step of slope_method "difference"). slope_method: "analytic" (per-segment derivative, no extra cylinder query) or
-    "difference" (one extra cylinder query per tick).
+    inside when outside. end_cap / end_cap_phase, start_cap / start_cap_phase, cap_distance (m), cap_margin
+    (m): the cap planes of the span (see ``constraints.cylinder_rows``). tangent_step (m or None): None
+    disables the rows' dependence on the moving section; otherwise the scale of its fold test (and the
+    forward-difference step of slope_method "difference"). slope_method: "analytic" (per-segment derivative,
+    no extra cylinder query) or "difference" (one extra cylinder query per tick).
     wall_margin (level units in [0, 1)): the rows keep the level below 1 - wall_margin.
     slope_reuse_distance (m): reuse the tangential slope while p stays this close to its probe (0: never).
     linear_weight, angular_weight: task weights. damping, singular_damping, manipulability_threshold (m^3):
