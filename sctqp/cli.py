@@ -67,7 +67,9 @@ def demo(
 
     setup = build_panda_setup(rng=rng, skill=skill)
     report: dict[str, object] = {"kmp_covariance_error_max": float(error.max()), "runs": {}}
-    typer.echo(f"Closed loop at 1 kHz, {duration:g} s per scripted user (EE must stay inside: level <= 1):")
+    typer.echo(
+        f"Closed loop at 1 kHz, {duration:g} s per scripted user (level: 0 on the directrix, 1 on the wall):"
+    )
     for name, user in setup.users.items():
         rollout = setup.loop.run(user, duration, q0=setup.q_start)
         summary = rollout.summary()
@@ -122,6 +124,10 @@ def demo(
     for change in changes:
         typer.echo(f"  t = {change.time:.2f} s: {change.source} -> {change.target} ({change.reason})")
     typer.echo(_format_summary("approach + lift", summary))
+    typer.echo(
+        "  (the lift tube starts narrower than the approach tube ends: right after the switch the arm may be "
+        "outside it and comes back at the bounded recovery speed; 'beyond the wall' counts from 0.5 s later)"
+    )
     plot_rollout(out / "rollout_template.png", pick_rollout, lift.cylinder, title="SCT: lift state")
     rollout = pick_rollout
 
