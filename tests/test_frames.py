@@ -182,3 +182,45 @@ def test_arc_length_phases_axial_length_ignores_sideways_motion_and_rest():
     assert np.sum(out < 0.5) <= 2  # the 2 % share of phase puts at most a sample or two in the rest part
     plain = arc_length_phases(phases, points, 21)
     assert np.sum(plain < 0.5) > 5  # the plain arc length counts the wiggle as length
+
+
+def _chords_by_interpolation(points: np.ndarray, baseline: np.ndarray) -> np.ndarray:
+    """chord_tangents the plain way: each window end located on the arc-length polyline by np.interp."""
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    ends = []
+    for sign in (-1.0, 1.0):
+        target = np.clip(arc + sign * 0.5 * baseline, 0.0, arc[-1])
+        ends.append(np.stack([np.interp(target, arc, points[:, k]) for k in range(3)], axis=1))
+    return ends[1] - ends[0]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(2, 120),
+    seed=st.integers(0, 10_000),
+    per_sample=st.booleans(),
+    scale=st.floats(0.01, 20.0),
+)
+def test_compiled_chord_tangents_equal_the_interpolated_chords(n, seed, per_sample, scale):
+    rng = np.random.default_rng(seed)
+    points = np.cumsum(rng.normal(size=(n, 3)), axis=0)  # distinct consecutive points: np.interp well defined
+    baseline = rng.uniform(0.0, scale, n) if per_sample else np.full(n, scale)
+    chords = chord_tangents(points, baseline if per_sample else float(scale))
+    np.testing.assert_allclose(
+        chords, _chords_by_interpolation(points, baseline), rtol=0.0, atol=1e-10 * scale
+    )
+
+
+def test_chord_tangents_skip_repeated_points_and_accept_a_single_point():
+    # a curve that rests (repeated samples) at both ends and in the middle
+    x = np.concatenate(
+        [np.zeros(5), np.linspace(0.0, 1.0, 20), np.ones(4), np.linspace(1.0, 2.0, 10), [2.0] * 3]
+    )
+    points = np.stack([x, 2.0 * x, np.zeros_like(x)], axis=1)
+    chords = chord_tangents(points, 0.3)
+    assert np.all(np.isfinite(chords))
+    # on this straight line every chord points along (1, 2, 0), and spans the baseline away from the ends
+    np.testing.assert_allclose(np.cross(chords, [1.0, 2.0, 0.0]), 0.0, atol=1e-12)
+    inner = (x > 0.2) & (x < 1.8)
+    np.testing.assert_allclose(np.linalg.norm(chords[inner], axis=1), 0.3, rtol=1e-12)
+    np.testing.assert_array_equal(chord_tangents(np.ones((1, 3)), 0.3), np.zeros((1, 3)))

@@ -318,3 +318,74 @@ def test_factor_modification_property(n, r, seed, block):
     target = a + (w * signs) @ w.T
     new = modify_factor(lower, w, signs, block=block)
     np.testing.assert_allclose(new, np.linalg.cholesky(target), rtol=1e-9, atol=1e-9 * np.sqrt(n))
+
+
+def _covariance_by_triangular_solve(kmp: KMP, s: np.ndarray) -> np.ndarray:
+    """C(s) the direct way: v = L^-1 k*^T by a triangular solve on the cached factor, c (I - v^T v) [/ r0]."""
+    raw = kmp._raw_covariance(s, kmp._factor_cov, kmp.covariance_length_scale, kmp._cov_rows)
+    if kmp._factor_leverage is None:
+        return kmp.covariance_scale * raw
+    return raw * (kmp.covariance_scale / kmp._leverage(s))[:, None, None]
+
+
+def _relative_error(a: np.ndarray, b: np.ndarray) -> float:
+    return float((np.abs(a - b).max(axis=(1, 2)) / np.abs(b).max(axis=(1, 2))).max())
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},  # calibrated scale, separate covariance kernel (dimension-major factor)
+        {"covariance_scale": 3.0},
+        {"covariance_length_scale": 0.07, "covariance_regularization": 0.1},  # one shared factor
+    ],
+)
+def test_gemm_covariance_equals_the_triangular_solve(example_reference, kwargs):
+    kmp = KMP(example_reference, **kwargs)
+    # between, on and outside the reference phases (the interpolation weights are clamped there)
+    s = np.concatenate(
+        [np.random.default_rng(5).uniform(0.0, 1.0, 60), example_reference.phases[::7], [-0.3, 1.2]]
+    )
+    expected = _covariance_by_triangular_solve(kmp, s)
+    assert _relative_error(kmp.predict_covariance(s), expected) < 1e-7
+    # after via-points (the cached operator is rebuilt on the new factors): a replacement and an append
+    kmp.add_via_point(0.5, kmp.predict_mean([0.5])[0], 1e-6 * np.eye(3), method="incremental")
+    kmp.add_via_point(0.2345, kmp.predict_mean([0.2345])[0] + 0.01, 4e-6 * np.eye(3), tolerance=0.0)
+    assert _relative_error(kmp.predict_covariance(s), _covariance_by_triangular_solve(kmp, s)) < 1e-7
+
+
+def test_gemm_covariance_is_closer_to_an_extended_precision_reference_than_the_solve(analytic_reference):
+    kmp = KMP(analytic_reference, covariance_scale=1.0)
+    s = np.random.default_rng(2).uniform(0.0, 1.0, 30)
+    rows = kmp._cov_rows
+    d, n = kmp.dim, kmp.n_points
+    system = kmp._system_matrix(kmp.covariance_regularization, kmp.covariance_length_scale, rows)
+    kq = kmp.covariance_kernel(s, analytic_reference.phases)
+    kstar = np.zeros((n * d, s.size * d))
+    for e in range(d):
+        kstar[rows[:, e], e::d] = kq.T
+    # M^-1 k*^T with iterative refinement, residuals in extended precision
+    solve = np.linalg.solve
+    x = solve(system, kstar)
+    for _ in range(3):
+        residual = kstar.astype(np.longdouble) - system.astype(np.longdouble) @ x.astype(np.longdouble)
+        x = x + solve(system, residual.astype(np.float64))
+    gram = (kstar.T.astype(np.longdouble) @ x.astype(np.longdouble)).astype(np.float64)
+    reference = np.array([np.eye(d) - gram[d * i : d * i + d, d * i : d * i + d] for i in range(s.size)])
+    new = _relative_error(kmp.predict_covariance(s), reference)
+    old = _relative_error(_covariance_by_triangular_solve(kmp, s), reference)
+    assert new < 1e-8 and new <= 2.0 * old, (new, old)
+
+
+def test_predict_reuses_the_grid_kernel_but_follows_corrections(example_reference):
+    kmp = KMP(example_reference)
+    grid = np.linspace(0.0, 1.0, 50)
+    mean0, cov0 = kmp.predict(grid)
+    kmp.start_correction(0.4)
+    kmp.apply_correction_command(np.array([0.0, 1.0, 0.0]), 0.2)
+    mean1, cov1 = kmp.predict(grid)  # the covariance (and the grid's kernel) come from the cache
+    np.testing.assert_array_equal(cov1, cov0)
+    np.testing.assert_allclose(mean1, kmp.predict_mean(grid), rtol=0.0, atol=1e-15)
+    assert np.abs(mean1 - mean0).max() > 1e-3  # the correction moved the mean
+    kmp.clear_corrections()
+    np.testing.assert_allclose(kmp.predict(grid)[0], mean0, rtol=0.0, atol=1e-15)

@@ -17,6 +17,7 @@ drift in orthonormality.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from sctqp.errors import InvalidParameterError
@@ -107,7 +108,7 @@ def chord_tangents(points: np.ndarray, baseline: float | np.ndarray) -> np.ndarr
     t_i is the direction of x(sigma_i + baseline / 2) - x(sigma_i - baseline / 2) on the polyline through
     `points` (sigma: arc length, the window clamped to the curve's ends). Wiggles of the curve shorter than
     the baseline (e.g. a nearly stationary regression mean at the start and end of a motion) then no longer
-    turn the section planes.
+    turn the section planes. Compiled (numba): a cylinder rebuild during a correction calls it four times.
 
     Args:
         points: (M, 3), m.
@@ -116,18 +117,57 @@ def chord_tangents(points: np.ndarray, baseline: float | np.ndarray) -> np.ndarr
     Returns:
         (M, 3) chord vectors (not normalised; zero if the curve does not move).
     """
-    steps = np.sqrt(np.einsum("ij,ij->i", np.diff(points, axis=0), np.diff(points, axis=0)))
-    arc = np.concatenate([[0.0], np.cumsum(steps)])
-    lower = np.clip(arc - 0.5 * baseline, 0.0, arc[-1])
-    upper = np.clip(arc + 0.5 * baseline, 0.0, arc[-1])
-    index = np.clip(np.searchsorted(arc, np.concatenate([lower, upper]), side="right") - 1, 0, arc.size - 2)
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    m = pts.shape[0]
+    widths = np.ascontiguousarray(np.broadcast_to(np.asarray(baseline, dtype=np.float64), (m,)))
+    if m < 2:
+        return np.zeros_like(pts)
+    return _chord_tangents_kernel(pts, widths)
+
+
+@numba.njit(cache=True)
+def _polyline_point(points: np.ndarray, arc: np.ndarray, target: float, out: np.ndarray) -> None:
+    """Point at arc length `target` in [0, arc[-1]] on the polyline (segment: last i, arc[i] <= target)."""
+    m = arc.shape[0]
+    lo = 0
+    hi = m  # first index with arc[index] > target, by bisection (searchsorted, side="right")
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if arc[mid] <= target:
+            lo = mid + 1
+        else:
+            hi = mid
+    index = min(max(lo - 1, 0), m - 2)
     span = arc[index + 1] - arc[index]
-    weight = np.where(
-        span > 0.0, (np.concatenate([lower, upper]) - arc[index]) / np.where(span > 0, span, 1.0), 0.0
-    )
-    located = points[index] + weight[:, None] * (points[index + 1] - points[index])
+    weight = (target - arc[index]) / span if span > 0.0 else 0.0
+    for k in range(3):
+        out[k] = points[index, k] + weight * (points[index + 1, k] - points[index, k])
+
+
+@numba.njit(cache=True)
+def _chord_tangents_kernel(points: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """(M, 3) chords of :func:`chord_tangents`, points (M, 3) with M >= 2, widths (M,) baselines (m)."""
     m = points.shape[0]
-    return located[m:] - located[:m]
+    arc = np.empty(m)
+    arc[0] = 0.0
+    for i in range(m - 1):
+        dx = points[i + 1, 0] - points[i, 0]
+        dy = points[i + 1, 1] - points[i, 1]
+        dz = points[i + 1, 2] - points[i, 2]
+        arc[i + 1] = arc[i] + np.sqrt(dx * dx + dy * dy + dz * dz)
+    total = arc[m - 1]
+    out = np.empty((m, 3))
+    low = np.empty(3)
+    high = np.empty(3)
+    for i in range(m):
+        half = 0.5 * widths[i]
+        lower = min(max(arc[i] - half, 0.0), total)
+        upper = min(max(arc[i] + half, 0.0), total)
+        _polyline_point(points, arc, lower, low)
+        _polyline_point(points, arc, upper, high)
+        for k in range(3):
+            out[i, k] = high[k] - low[k]
+    return out
 
 
 def unit_tangents(derivatives: np.ndarray) -> np.ndarray:

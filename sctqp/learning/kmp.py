@@ -57,6 +57,15 @@ ratio of ||P(0, 0)|| to the interior maximum, ``projector_norm_max``). C(s) is u
 Starting a correction is one solve with D right-hand sides on the cached
 factor; each command then costs O(N D^2) (the correction's contribution is folded into the mean's weights).
 
+Covariance evaluation. :meth:`KMP.predict_covariance` does not solve with the factor per call: on first use
+after construction or a via-point it caches W = L_c^-1 (trtri; stored as (N, ~7N) column blocks plus an
+(D, N, ND) array of W's columns times Sigma_n, together about 2 (ND)^2 floats: 130 MB at N = 1000, built in
+~10 ms at N = 200 and ~0.8 s at N = 1000), then evaluates every phase with one GEMM and a compiled reduction.
+To keep the digits that I - |L^-1 k*^T|^2 loses to cancellation, the kernel row is split into its linear
+interpolation between the two neighbouring reference rows plus a small remainder (see
+``KMP._covariance_from_operator``); the result agrees with the triangular solve to ~1e-8 relative and is
+closer to an extended-precision reference.
+
 Via-points. ``add_via_point`` replaces the nearest reference point (within a tolerance) or appends one.
 "full" refactorises; "incremental" updates the cached factor in O((ND)^2): see
 :func:`sctqp.learning.cholesky.modify_factor` (replacement: rank <= D update/downdate of the Sigma_n block)
@@ -70,13 +79,14 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
 from sctqp.demos import DemonstrationSet
 from sctqp.errors import CorrectionStateError, InvalidParameterError
-from sctqp.learning.cholesky import border_factor, cho_solve_lower, cholesky_lower, modify_factor
+from sctqp.learning.cholesky import border_factor, cholesky_lower, modify_factor
 from sctqp.learning.reference import ReferenceDistribution, fit_reference_distribution
 
 KERNEL_THRESHOLD = 1e-16
@@ -97,6 +107,94 @@ class _Correction:
     phase: float
     solved: np.ndarray  # (N, D, D): (K + lambda Sigma)^-1 K_hat, block n holds rows n*D..n*D+D-1
     amount: np.ndarray  # (D,) w_c = alpha * integral u dt (m)
+
+
+@numba.njit(cache=True)
+def _covariance_grams(
+    solved: np.ndarray,
+    gathered: np.ndarray,
+    matrix: np.ndarray,
+    j0: np.ndarray,
+    j1: np.ndarray,
+    c0: np.ndarray,
+    c1: np.ndarray,
+    n0: np.ndarray,
+    n1: np.ndarray,
+    starts: np.ndarray,
+    offsets: np.ndarray,
+    m: int,
+    with_leverage: bool,
+    gram: np.ndarray,
+    leverage_gram: np.ndarray,
+) -> None:
+    """Z^T M^-1 Z (Q, D, D) into ``gram`` and |W_1 z_1|^2 (Q,) into ``leverage_gram``, fused, no temporaries.
+
+    Column c of W Z at row r is c0 G[c, j0, r] + c1 G[c, j1, r] - solved[q, offsets[c] + r - starts[c]]
+    (the last term from row starts[c] on); W_1 z_1 = n0 W_1[:, j0] + n1 W_1[:, j1] - solved[q, offsets[D]:].
+    """
+    n_query = solved.shape[0]
+    d = gathered.shape[0]
+    columns = np.empty((d, m))  # W Z of one phase, column c in row c
+    lo = offsets[d]
+    n_lev = matrix.shape[1] - lo
+    lev = np.empty(n_lev)
+    for q in range(n_query):
+        a = j0[q]
+        b = j1[q]
+        for c in range(d):
+            for r in range(m):
+                columns[c, r] = c0[q] * gathered[c, a, r] + c1[q] * gathered[c, b, r]
+            start = starts[c]
+            shift = offsets[c] - start
+            for r in range(start, m):
+                columns[c, r] -= solved[q, shift + r]
+        for c in range(d):
+            for e in range(c, d):
+                value = np.dot(columns[c], columns[e])
+                gram[q, c, e] = value
+                gram[q, e, c] = value
+        if with_leverage:
+            for r in range(n_lev):
+                lev[r] = n0[q] * matrix[a, lo + r] + n1[q] * matrix[b, lo + r] - solved[q, lo + r]
+            leverage_gram[q] = np.dot(lev, lev)
+
+
+@dataclass
+class _CovarianceOperator:
+    """Cached data of the covariance prediction (see KMP._covariance_from_operator).
+
+    matrix: (N, total) row n holds, for each dimension e, W[starts[e]:, rows[n, e]] (W = L_c^-1) in columns
+    offsets[e]:offsets[e + 1], then (calibrated scale only) W_1[:, n] (W_1 = L_1^-1) from offsets[D] on;
+    gathered: (D, N, ND) G[c, n] = sum_e Sigma_n[e, c] W[:, rows[n, e]];
+    kernel: (N, N) covariance kernel of the reference phases; order: argsort of the reference phases and
+    sorted_phases the sorted phases (N,).
+    """
+
+    matrix: np.ndarray
+    gathered: np.ndarray
+    starts: list[int]
+    offsets: list[int]
+    kernel: np.ndarray
+    order: np.ndarray
+    sorted_phases: np.ndarray
+
+
+def _cho_solve(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve (L L^T) x = rhs for the lower factor L (n, n) and rhs (n,) or (n, k).
+
+    LAPACK wants column-major storage: a C-ordered L passed as lower would be copied on every call (72 MB at
+    n = 3000, most of the cost of a solve with few right-hand sides). Its transpose is the column-major upper
+    factor U = L^T of the same matrix, so it is passed instead; the two triangular solves are the same.
+    """
+    return scipy.linalg.cho_solve((factor.T, False), rhs, check_finite=False)
+
+
+def _inverse_lower(factor: np.ndarray) -> np.ndarray:
+    """L^-1 (n, n), lower triangular, of the lower factor L (LAPACK trtri on U = L^T)."""
+    inverse_upper, info = scipy.linalg.lapack.dtrtri(factor.T, lower=0, overwrite_c=0)
+    if info != 0:
+        raise InvalidParameterError(f"the Cholesky factor is singular (trtri info {info})")
+    return np.triu(inverse_upper).T
 
 
 def _finite_phases(phases: ArrayLike, what: str = "phases") -> np.ndarray:
@@ -186,7 +284,9 @@ class KMP:
         )
         self.projector_norm_max = float(np.linalg.eigvalsh(p_diag)[:, -1].max())
         self.correction_gain = self.correction_speed / self.projector_norm_max
-        self._covariance_cache: tuple[bytes, np.ndarray] | None = None
+        # (phases' bytes, covariance (Q, D, D), the mean's kernel matrix (Q, N) on those phases or None)
+        self._covariance_cache: tuple[bytes, np.ndarray, np.ndarray | None] | None = None
+        self._operator: _CovarianceOperator | None = None
         self._corrections: list[_Correction] = []
         self._active: int | None = None
         self._effective_weights = self._weights.copy()
@@ -213,8 +313,10 @@ class KMP:
         a = np.asarray(a, dtype=np.float64).reshape(-1)
         b = np.asarray(b, dtype=np.float64).reshape(-1)
         scale = self.length_scale if length_scale is None else length_scale
-        diff = a[:, None] - b[None, :]
-        out = np.exp((-0.5 / (scale * scale)) * diff * diff)
+        diff = np.subtract.outer(a, b)
+        out = (-0.5 / (scale * scale)) * diff  # same operation order as c * diff * diff, in place
+        out *= diff
+        np.exp(out, out=out)
         out[out < KERNEL_THRESHOLD] = 0.0
         return out
 
@@ -268,7 +370,7 @@ class KMP:
 
     def _update_weights(self) -> None:
         mu = self.reference.means.reshape(-1)
-        self._weights = cho_solve_lower(self._factor_mean, mu).reshape(self.reference.n_points, self.dim)
+        self._weights = _cho_solve(self._factor_mean, mu).reshape(self.reference.n_points, self.dim)
 
     def _kstar_transposed(self, kq: np.ndarray) -> np.ndarray:
         """(ND, QD) matrix k*^T for all queries stacked: block (n, q) = k(s_q, s_n) I_D."""
@@ -359,18 +461,137 @@ class KMP:
         cached = self._covariance_cache
         if cached is not None and cached[0] == key:
             return cached[1].copy()
-        raw = self._raw_covariance(s, self._factor_cov, self.covariance_length_scale, self._cov_rows)
-        if self._factor_leverage is None:
-            out = self.covariance_scale * raw
-        else:
-            out = raw * (self.covariance_scale / self._leverage(s))[:, None, None]
-        self._covariance_cache = (key, out)
+        out = self._covariance_from_operator(s)
+        self._covariance_cache = (key, out, None)
         return out.copy()
 
+    def _covariance_from_operator(self, phases: np.ndarray) -> np.ndarray:
+        """C(s) (Q, D, D) with the cached inverse factor W = L^-1: one GEMM for every phase, dimension and r0.
+
+        Evaluating k* M^-1 k*^T (M = K + N, N = lambda_c Sigma) as |W k*^T|^2 directly would cancel: it is
+        close to I, and W's entries are large, so R = I - |W k*^T|^2 would keep only ~7 digits. Instead k
+        (Q, N) is split as k^T = K alpha + e, alpha the linear interpolation weights of s between its two
+        neighbouring reference phases (A = alpha kron I_D) and e the small remainder; with
+        K M^-1 K = K - N + N M^-1 N this gives, exactly,
+
+            R(s) = (1 - 2 alpha^T k + alpha^T K alpha) I + A^T N A - Z^T M^-1 Z,   Z = N A - e kron I_D,
+
+        and W Z = -(W (e kron I_D)) + lambda_c sum_j alpha_j W[:, rows[j]] Sigma_j: one GEMM e @ operator (the
+        stacked column blocks of W, see :meth:`_build_covariance_operator`) plus two gathered rows per phase.
+        The leverage r0 of the calibrated scale is the same formula for M_1 = K + sigma0^2 lambda_c I.
+        Accuracy ~1e-10 relative (better than the triangular solve of :meth:`_raw_covariance`).
+        """
+        if self._operator is None:
+            self._operator = self._build_covariance_operator()
+        op = self._operator
+        matrix, starts, offsets = op.matrix, op.starts, op.offsets
+        d = self.dim
+        q = phases.shape[0]
+        n = self.reference.n_points
+        m = self._factor_cov.shape[0]
+        kq = self.covariance_kernel(phases, self.reference.phases)  # (Q, N)
+        # linear interpolation weights alpha on the two neighbouring reference phases (clamped at the ends)
+        if n > 1:
+            pos = np.clip(np.searchsorted(op.sorted_phases, phases), 1, n - 1)
+            left, right = op.sorted_phases[pos - 1], op.sorted_phases[pos]
+            weight = np.clip((phases - left) / (right - left), 0.0, 1.0)
+            j0, j1 = op.order[pos - 1], op.order[pos]
+        else:
+            weight = np.zeros(q)
+            j0 = j1 = np.zeros(q, dtype=np.intp)
+        a0, a1 = 1.0 - weight, weight
+        rows_q = np.arange(q)
+        remainder = kq - a0[:, None] * op.kernel[j0] - a1[:, None] * op.kernel[j1]
+        bracket = (
+            1.0
+            - 2.0 * (a0 * kq[rows_q, j0] + a1 * kq[rows_q, j1])
+            + (a0 * a0 + a1 * a1 + 2.0 * a0 * a1 * op.kernel[j0, j1])
+        )
+        solved = remainder @ matrix  # (Q, total): W (e kron I) per dimension block, then W_1 e
+        lam = self.covariance_regularization
+        sigma = self.reference.covariances
+        gram = np.empty((q, d, d))  # Z^T M^-1 Z
+        leverage_gram = np.zeros(q)
+        _covariance_grams(
+            solved,
+            op.gathered,
+            matrix,
+            j0,
+            j1,
+            lam * a0,
+            lam * a1,
+            (self._leverage_noise * a0) if self._factor_leverage is not None else a0,
+            (self._leverage_noise * a1) if self._factor_leverage is not None else a1,
+            np.asarray(starts, dtype=np.intp),
+            np.asarray(offsets, dtype=np.intp),
+            m,
+            self._factor_leverage is not None,
+            gram,
+            leverage_gram,
+        )
+        out = (lam * (a0 * a0)[:, None, None]) * sigma[j0]
+        out += (lam * (a1 * a1)[:, None, None]) * sigma[j1]
+        out -= gram
+        out[:, np.arange(d), np.arange(d)] += bracket[:, None]
+        out = 0.5 * (out + out.transpose(0, 2, 1))
+        if self._factor_leverage is None:
+            out *= self.covariance_scale
+        else:
+            leverage = bracket + self._leverage_noise * (a0 * a0 + a1 * a1) - leverage_gram
+            out *= (self.covariance_scale / leverage)[:, None, None]
+        return out
+
+    def _build_covariance_operator(self) -> _CovarianceOperator:
+        """The cached data of :meth:`_covariance_from_operator`, built on first use after construction or a
+        via-point (one trtri per factor, O((ND)^3) / 3, and the reference kernel matrix)."""
+        inverse_t = _inverse_lower(self._factor_cov).T  # W^T: row r is column r of W (contiguous)
+        rows = self._cov_rows
+        m = inverse_t.shape[0]
+        n, d = self.reference.n_points, self.dim
+        starts = [int(x) for x in rows.min(axis=0)]
+        columns = [inverse_t[rows[:, e]] for e in range(d)]  # (N, m) each: W[:, rows[n, e]] in row n
+        blocks = [columns[e][:, lo:] for e, lo in enumerate(starts)]
+        offsets = [0]
+        for lo in starts:
+            offsets.append(offsets[-1] + m - lo)
+        if self._factor_leverage is not None:
+            blocks.append(_inverse_lower(self._factor_leverage).T)
+        ref = self.reference.phases
+        order = np.argsort(ref, kind="stable")
+        gathered = np.empty((d, n, m))  # G[c, n] = sum_e Sigma_n[e, c] W[:, rows[n, e]]
+        sigma = self.reference.covariances
+        for c in range(d):
+            np.multiply(sigma[:, 0, c, None], columns[0], out=gathered[c])
+            for e in range(1, d):
+                gathered[c] += sigma[:, e, c, None] * columns[e]
+        return _CovarianceOperator(
+            matrix=np.ascontiguousarray(np.concatenate(blocks, axis=1)),
+            gathered=gathered,
+            starts=starts,
+            offsets=offsets,
+            kernel=self.covariance_kernel(ref, ref),
+            order=order,
+            sorted_phases=ref[order],
+        )
+
     def predict(self, phases: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """Mean (Q, D) and covariance (Q, D, D) at phases (Q,)."""
+        """Mean (Q, D) and covariance (Q, D, D) at phases (Q,).
+
+        On the phases of the cached covariance the mean's kernel matrix (Q, N) is cached as well, so
+        rebuilding a cylinder on the same grid during a correction evaluates no kernel on that grid.
+        """
         s = _finite_phases(phases)
-        return self.predict_mean(s), self.predict_covariance(s)
+        covariance = self.predict_covariance(s)
+        cached = self._covariance_cache
+        assert cached is not None
+        kernel = cached[2]
+        if kernel is None:
+            kernel = self.kernel(s, self.reference.phases)
+            self._covariance_cache = (cached[0], cached[1], kernel)
+        mean = kernel @ self._effective_weights
+        if self._corrections:
+            mean += self.kernel(s, self._correction_phases) @ self._correction_amounts
+        return mean, covariance
 
     def covariance_reproduction_error(self) -> np.ndarray:
         """(N,) relative Frobenius error ||C(s_n) - Sigma_n||_F / ||Sigma_n||_F at the reference phases."""
@@ -491,6 +712,7 @@ class KMP:
             self._factor_cov = factors["mean"] if self._shared_factor else factors["cov"]
             self._update_weights()
         self._covariance_cache = None
+        self._operator = None
         for correction in self._corrections:
             correction.solved = self._solve_correction(correction.phase)
         self._rebuild_effective_weights()
@@ -510,7 +732,7 @@ class KMP:
         """(K + lambda Sigma)^-1 K_hat as (N, D, D): one solve, D right-hand sides, on the cached factor."""
         k_hat = self.kernel(self.reference.phases, [s_hat])[:, 0]
         rhs = self._kstar_transposed(k_hat[None, :])  # (ND, D)
-        return cho_solve_lower(self._factor_mean, rhs).reshape(self.reference.n_points, self.dim, self.dim)
+        return _cho_solve(self._factor_mean, rhs).reshape(self.reference.n_points, self.dim, self.dim)
 
     @property
     def corrections(self) -> list[tuple[float, np.ndarray]]:
