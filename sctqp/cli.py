@@ -92,9 +92,15 @@ def demo(
         "directrix_displacement_at_goal_m": float(displacement[-1]),
         "run": summary,
     }
+    grid = np.linspace(0.0, 1.0, 401)
+    area_ratio = np.interp(grid, adapted.phases, adapted.section_areas()) / np.interp(
+        grid, skill.original_cylinder.phases, skill.original_cylinder.section_areas()
+    )
+    report["correction"]["section_area_ratio_range"] = [float(area_ratio.min()), float(area_ratio.max())]  # type: ignore[index]
     typer.echo(
         f"  corrected at s = {log.phase:.2f}: directrix moved by up to {1e3 * displacement.max():.1f} mm "
-        f"(at the goal: {1e3 * displacement[-1]:.2f} mm); section areas kept"
+        f"(at the goal: {1e3 * displacement[-1]:.2f} mm); section areas "
+        f"{100 * area_ratio.min():.0f}-{100 * area_ratio.max():.0f} % of the learned ones"
     )
     typer.echo(_format_summary("correction run", summary))
     plot_skill(
