@@ -223,9 +223,15 @@ def learn(
     from sctqp.skill import Skill
     from sctqp.viz import plot_skill
 
+    from sctqp.errors import SctqpError
+
     loader = DemonstrationSet.load_npz if demonstrations.suffix == ".npz" else DemonstrationSet.load_csv
-    demos = loader(demonstrations)
-    skill = Skill.learn(demos, rng=np.random.default_rng(seed))
+    try:
+        demos = loader(demonstrations)
+        skill = Skill.learn(demos, rng=np.random.default_rng(seed))
+    except (SctqpError, OSError) as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(code=2) from error
     mean, covariance = skill.kmp.predict(skill.phases)
     plot_skill(out, demos, skill.phases, mean, covariance, skill.cylinder)
     typer.echo(f"learned from {len(demos)} demonstrations; figure {out}")

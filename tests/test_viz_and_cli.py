@@ -90,8 +90,10 @@ def test_learn_command_reads_a_recorded_csv_and_rejects_bad_input(tmp_path: Path
     broken = tmp_path / "broken.csv"
     broken.write_text("demo,t,x,y,z\na,0.0,0.1,0.2,nan\na,0.1,0.1,0.2,0.3\n")
     result = CliRunner().invoke(app, ["learn", str(broken)])
-    assert result.exit_code != 0
-    assert "NaN" in str(result.exception) or "finite" in str(result.exception)
+    assert result.exit_code == 2  # a clear message, not a traceback
+    assert "error:" in result.output and ("NaN" in result.output or "finite" in result.output)
+    result = CliRunner().invoke(app, ["learn", str(tmp_path / "missing.csv")])
+    assert result.exit_code == 2 and "error:" in result.output
 
 
 def test_adaptation_experiment_reproduces_the_papers_claims() -> None:
