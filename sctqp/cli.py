@@ -220,10 +220,9 @@ def learn(
 ) -> None:
     """Learn a skill from recorded demonstrations and write its figure."""
     from sctqp.demos import DemonstrationSet
+    from sctqp.errors import SctqpError
     from sctqp.skill import Skill
     from sctqp.viz import plot_skill
-
-    from sctqp.errors import SctqpError
 
     loader = DemonstrationSet.load_npz if demonstrations.suffix == ".npz" else DemonstrationSet.load_csv
     try:
