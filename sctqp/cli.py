@@ -117,24 +117,32 @@ def demo(
     )
     plot_rollout(out / "rollout_correction.png", correction_rollout, adapted, title="correction mode run")
 
-    typer.echo("Shared Control Template: approach -> (at the grasp pose: close the gripper) -> lift.")
-    pick_rollout, changes, lift = _run_pick(setup, skill, rng)
+    typer.echo(
+        "Shared Control Template: approach -> descend -> grasp (close the gripper) -> lift the bottle."
+    )
+    pick_rollout, changes, lift, lifted = _run_pick(setup, skill, rng)
     summary = pick_rollout.summary()
-    lifting = slice(round(changes[0].time / pick_rollout.control_period) + 500, None) if changes else slice(0)
+    lifting = (
+        slice(round(changes[-1].time / pick_rollout.control_period) + 500, None) if changes else slice(0)
+    )
     summary["max_depth_beyond_wall_m"] = pick_rollout.depth_beyond_wall(lift.cylinder, lifting)
     report["template"] = {
         "changes": [{"time_s": c.time, "from": c.source, "to": c.target} for c in changes],
-        "lifted_m": float(pick_rollout.ee_position[-1, 2] - pick_rollout.ee_position[0, 2]),
+        "bottle_lifted_m": lifted,
         "run": summary,
     }
     for change in changes:
         typer.echo(f"  t = {change.time:.2f} s: {change.source} -> {change.target} ({change.reason})")
-    typer.echo(_format_summary("approach + lift", summary))
+    typer.echo(_format_summary("pick template", summary))
+    typer.echo(f"  the bottle was lifted by {100 * lifted:.1f} cm")
     typer.echo(
-        "  (the lift tube starts narrower than the approach tube ends: right after the switch the arm may be "
-        "outside it and comes back at the bounded recovery speed; 'beyond the wall' counts from 0.5 s later)"
+        "  (a state's tube may start narrower than the previous one ends: right after a switch the arm may "
+        "be outside it and comes back at the bounded recovery speed; 'beyond the wall' is in the lift state, "
+        "from 0.5 s after its start)"
     )
-    plot_rollout(out / "rollout_template.png", pick_rollout, lift.cylinder, title="SCT: lift state")
+    plot_rollout(
+        out / "rollout_template.png", pick_rollout, lift.cylinder, title="SCT pick (lift tube shown)"
+    )
     rollout = pick_rollout
 
     if html:
@@ -172,44 +180,21 @@ def _run_correction(setup: Any) -> tuple[Any, Any]:
     return rollout, supervisor.log[-1]
 
 
-def _run_pick(setup: Any, approach: Any, rng: np.random.Generator) -> tuple[Any, list, Any]:
-    """Approach then lift: a two-state template on the arm, with a lift skill learned at the approach goal."""
-    from sctqp.control.input_mapping import LinearVelocityMapping
-    from sctqp.demos.lift import make_lift_demonstrations
+def _run_pick(setup: Any, approach: Any, rng: np.random.Generator) -> tuple[Any, list, Any, float]:
+    """The four-state pick template (approach, descend, grasp, lift) on the arm and the scene's bottle."""
+    from sctqp.sim.scenarios import build_pick_template
     from sctqp.skill import Skill
     from sctqp.supervisors import TemplateSupervisor
-    from sctqp.template import (
-        SharedControlTemplate,
-        TemplateState,
-        Transition,
-        all_of,
-        near_end,
-        phase_reached,
-    )
 
     approach = Skill(approach.kmp.copy(), name="approach")
     approach.reset_corrections()
-    lift = Skill.learn(
-        make_lift_demonstrations(rng=rng, start=approach.cylinder.centers[-1]), rng=rng, name="lift"
-    )
-    at_grasp = all_of(phase_reached(0.9), near_end(approach, 0.01))
-    template = SharedControlTemplate(
-        [
-            TemplateState(
-                "approach",
-                approach,
-                LinearVelocityMapping("world"),
-                [Transition("lift", at_grasp, "at the grasp pose")],
-                gripper="open",
-            ),
-            TemplateState("lift", lift, LinearVelocityMapping("world"), gripper="close"),
-        ],
-        initial="approach",
-    )
+    template, skills = build_pick_template(approach, rng=rng)
     template.attach(setup.controller)
     supervisor = TemplateSupervisor(template, setup.users["along_directrix"], gripper=setup.arm.set_gripper)
-    rollout = setup.loop.run(supervisor, 8.0, q0=setup.q_start)
-    return rollout, supervisor.changes, lift
+    bottle = setup.arm.data.body("bottle")
+    start_height = float(bottle.xpos[2])
+    rollout = setup.loop.run(supervisor, 10.0, q0=setup.q_start)
+    return rollout, supervisor.changes, skills["lift"], float(bottle.xpos[2]) - start_height
 
 
 @app.command()

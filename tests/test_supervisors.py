@@ -132,3 +132,26 @@ def test_correction_mode_deforms_the_skill_holds_the_arm_and_resumes_on_the_adap
 def test_correction_triggers_must_increase(approach_skill: Skill) -> None:
     with pytest.raises(InvalidParameterError, match="strictly increasing"):
         CorrectionSupervisor(approach_skill, None, ConstantUser([0, 0, 0]), triggers=[2.0, 1.0])
+
+
+def test_pick_template_grasps_and_lifts_the_bottle(approach_skill: Skill) -> None:
+    """Fig. 1 of the paper in simulation: approach, descend, grasp, lift, driven by a user pushing forward."""
+    from sctqp.sim.scenarios import build_pick_template
+
+    rng = np.random.default_rng(6)
+    approach = Skill(approach_skill.kmp.copy(), name="approach")
+    setup = build_panda_setup(rng=rng, skill=approach)
+    template, skills = build_pick_template(approach, rng=rng)
+    template.attach(setup.controller)
+    supervisor = TemplateSupervisor(
+        template, AlongDirectrixUser(frame="world"), gripper=setup.arm.set_gripper
+    )
+    bottle = setup.arm.data.body("bottle")
+    start_height = float(bottle.xpos[2])
+    rollout = setup.loop.run(supervisor, 10.0, q0=setup.q_start)
+    assert [c.target for c in supervisor.changes] == ["descend", "grasp", "lift"]
+    assert float(bottle.xpos[2]) - start_height > 0.15  # carried up with the hand
+    lifting = slice(round(supervisor.changes[-1].time / rollout.control_period) + 500, None)
+    assert depth_beyond_wall(skills["lift"].cylinder, rollout.ee_position[lifting]) <= DEPTH_TOLERANCE
+    assert rollout.joint_limit_violation() == 0.0
+    assert not setup.arm.data.warning.number.any()

@@ -21,16 +21,17 @@ def make_lift_demonstrations(
     rate: float = 100.0,
     noise: float = 0.0003,
 ) -> DemonstrationSet:
-    """Demonstrations (n_demos) lifting from ``start`` (3,) m by about ``height`` m.
+    """Demonstrations (n_demos) moving vertically from ``start`` (3,) m by about ``height`` m.
 
-    Each starts within ``start_spread`` m of ``start`` (the grasp is consistent), rises with a minimum-jerk
-    profile and ends ``height`` m higher, offset horizontally by N(0, end_spread^2) per axis (where the object
-    is carried to varies): the tube is narrow at the grasp and widens upwards.
+    Each starts within ``start_spread`` m of ``start`` (the grasp is consistent), moves with a minimum-jerk
+    profile and ends ``height`` m higher (lower if negative: a descent onto a grasp), offset horizontally by
+    N(0, end_spread^2) per axis (where the object is carried to varies): with the defaults the tube is narrow
+    at the grasp and widens upwards; a descent uses a small ``end_spread``.
     """
     if int(n_demos) != n_demos or n_demos < 1:
         raise InvalidParameterError(f"n_demos must be a positive integer, got {n_demos!r}")
-    if not (np.isfinite(height) and height > 0.0):
-        raise InvalidParameterError(f"height must be > 0 m, got {height!r}")
+    if not (np.isfinite(height) and abs(height) > 0.0):
+        raise InvalidParameterError(f"height must be a nonzero finite distance (m), got {height!r}")
     start_arr = np.asarray(start, dtype=np.float64)
     if start_arr.shape != (3,):
         raise InvalidParameterError(f"start must be a 3-vector (m), got shape {start_arr.shape}")

@@ -17,6 +17,7 @@ from sctqp.control.controller import ControllerConfig, SharedController
 from sctqp.control.examples import solve_position_ik
 from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.demos import DemonstrationSet, load_example_demonstrations
+from sctqp.demos.lift import make_lift_demonstrations
 from sctqp.robot import RobotModel
 from sctqp.sim.loop import ClosedLoop, User
 from sctqp.sim.scene import MujocoArm
@@ -30,8 +31,20 @@ from sctqp.sim.users import (
     StuckUser,
 )
 from sctqp.skill import Skill
+from sctqp.template import (
+    SharedControlTemplate,
+    TemplateState,
+    Transition,
+    all_of,
+    near_end,
+    phase_reached,
+    time_in_state,
+)
 
-__all__ = ["PandaSetup", "build_panda_setup", "scripted_users"]
+__all__ = ["PandaSetup", "build_panda_setup", "build_pick_template", "scripted_users"]
+
+#: Where the bundled scene's bottle is grasped from above: the TCP between the fingers, 3 cm below its top.
+BOTTLE_GRASP_POINT = (0.6, 0.0, 0.17)
 
 
 @dataclass
@@ -99,3 +112,60 @@ def build_panda_setup(
     q_start = solve_position_ik(robot, start, robot.q_home)
     loop = ClosedLoop(arm, controller, control_rate=control_rate)
     return PandaSetup(robot, arm, skill, controller, loop, q_start, scripted_users(rng))
+
+
+def build_pick_template(
+    approach: Skill,
+    *,
+    rng: np.random.Generator,
+    grasp_point: tuple[float, float, float] = BOTTLE_GRASP_POINT,
+    lift_height: float = 0.2,
+    close_time: float = 0.8,
+) -> tuple[SharedControlTemplate, dict[str, Skill]]:
+    """A four-state pick template: approach, descend (gripper open), grasp (close), lift.
+
+    ``approach`` ends above the object (the bundled skill ends 13 cm above ``grasp_point``); the descend and
+    lift skills are learned from seeded synthetic vertical demonstrations that start where the previous skill
+    ends. Transitions: at the end of the approach tube -> descend; at the grasp point -> grasp, which closes
+    the gripper and holds for ``close_time`` s -> lift. Every state maps the joystick to world-frame velocity.
+
+    Returns:
+        the template (attach it to a controller) and its skills by state name.
+    """
+    top = approach.cylinder.centers[-1]
+    grasp = np.asarray(grasp_point, dtype=np.float64)
+    descend = Skill.learn(
+        make_lift_demonstrations(rng=rng, start=top, height=float(grasp[2] - top[2]), end_spread=0.001),
+        rng=rng,
+        name="descend",
+    )
+    lift = Skill.learn(
+        make_lift_demonstrations(rng=rng, start=descend.cylinder.centers[-1], height=lift_height),
+        rng=rng,
+        name="lift",
+    )
+    states = [
+        TemplateState(
+            "approach",
+            approach,
+            LinearVelocityMapping("world"),
+            [Transition("descend", all_of(phase_reached(0.9), near_end(approach, 0.01)), "above the object")],
+            gripper="open",
+        ),
+        TemplateState(
+            "descend",
+            descend,
+            LinearVelocityMapping("world"),
+            [Transition("grasp", near_end(descend, 0.004), "fingers around the object")],
+        ),
+        TemplateState(
+            "grasp",
+            descend,
+            LinearVelocityMapping("world"),
+            [Transition("lift", time_in_state(close_time), "gripper closed")],
+            gripper="close",
+        ),
+        TemplateState("lift", lift, LinearVelocityMapping("world")),
+    ]
+    skills = {"approach": approach, "descend": descend, "grasp": descend, "lift": lift}
+    return SharedControlTemplate(states, initial="approach"), skills
