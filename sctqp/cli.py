@@ -156,6 +156,7 @@ def demo(
         scene.add_cylinder("lift", lift.cylinder, colour="green", opacity=0.25)
         scene.add_trajectory("pick_end_effector", rollout.ee_position, colour="orange")
         scene.add_trajectory("correction_end_effector", correction_rollout.ee_position, colour="grey")
+        scene.animate_robot(rollout.q, duration=rollout.n_ticks * rollout.control_period)
         scene.set_camera((1.3, -1.0, 0.9))
         path = scene.save_html(out / "scene.html")
         typer.echo(f"  meshcat scene: {path}")

@@ -67,6 +67,19 @@ def test_meshcat_scene_is_a_self_contained_page_with_robot_and_cylinder(tmp_path
         scene.add_trajectory("bad", np.zeros((1, 3)))
 
 
+def test_meshcat_robot_animation_is_embedded(tmp_path: Path) -> None:
+    scene = SkillScene()
+    with pytest.raises(ValueError, match="add_robot first"):
+        scene.animate_robot(np.zeros((10, 7)), duration=1.0)
+    scene.add_robot(find_model_file("panda/panda.xml"), np.zeros(7))
+    path = np.linspace(np.zeros(7), np.full(7, 0.5), 200)
+    assert scene.animate_robot(path, duration=2.0, fps=10.0) == 20
+    html = scene.save_html(tmp_path / "anim.html").read_text()
+    blobs = re.findall(r'base64,([A-Za-z0-9+/=]+)"', html)
+    commands = b"".join(base64.b64decode(blob) for blob in blobs)
+    assert b"set_animation" in commands
+
+
 def test_demo_command_runs_the_closed_loop_and_reports(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--duration", "1.0", "--no-html"])
     assert result.exit_code == 0, result.output

@@ -105,6 +105,44 @@ class SkillScene:
         viewer.display(full_q)
         self._robot_viewer = viewer
 
+    def animate_robot(self, q_path: np.ndarray, *, duration: float, fps: float = 25.0) -> int:
+        """Animate the robot drawn by :meth:`add_robot` along ``q_path`` (T, n) rad over ``duration`` s.
+
+        The configurations are subsampled to ``fps`` frames per second; the animation is embedded in the page
+        written by :meth:`save_html` and loops. Returns the number of frames.
+        """
+        import meshcat.animation as animation
+        import pinocchio as pin
+
+        if self._robot_viewer is None:
+            raise ValueError("animate_robot needs a robot: call add_robot first")
+        q_path = np.asarray(q_path, dtype=float)
+        if q_path.ndim != 2 or len(q_path) < 2 or not (np.isfinite(duration) and duration > 0.0):
+            raise ValueError(
+                f"q_path must have shape (T >= 2, n) and duration must be > 0 s; got {q_path.shape}, "
+                f"{duration}"
+            )
+        viewer = self._robot_viewer
+        model, data = viewer.model, viewer.data
+        visual_model, visual_data = viewer.visual_model, viewer.visual_data
+        n_frames = max(2, round(duration * fps))
+        picks = np.linspace(0, len(q_path) - 1, n_frames).round().astype(int)
+        full = pin.neutral(model)
+        anim = animation.Animation(default_framerate=fps)
+        for frame_index, path_index in enumerate(picks):
+            full[: q_path.shape[1]] = q_path[path_index]
+            pin.forwardKinematics(model, data, full)
+            pin.updateGeometryPlacements(model, data, visual_model, visual_data)
+            with anim.at_frame(self.visualizer, frame_index) as frame:
+                for k, geometry in enumerate(visual_model.geometryObjects):
+                    transform = visual_data.oMg[k].homogeneous.copy()
+                    transform[:3, :3] *= np.asarray(geometry.meshScale)[None, :]
+                    frame[viewer.getViewerNodeName(geometry, pin.GeometryType.VISUAL)].set_transform(
+                        transform
+                    )
+        self.visualizer.set_animation(anim, play=True, repetitions=1000)
+        return n_frames
+
     def set_camera(self, position: np.ndarray = (1.2, -1.2, 0.8)) -> None:
         """Place the viewer's camera at ``position`` (3,) m (world frame, z up); it looks at the origin."""
         x, y, z = (float(v) for v in position)
