@@ -40,14 +40,9 @@ def run(quick: bool = False) -> dict[str, object]:
             for name in USERS:
                 rollout = setup.loop.run(setup.users[name], duration, q0=setup.q_start)
                 summary = rollout.summary()
-                # depth beyond the wall along the ray from the section centre: |y| (1 - 1 / level)
-                depth = []
-                for p in rollout.ee_position[::10]:
-                    query = setup.skill.cylinder.locate(p)
-                    if query.level > 1.0:
-                        depth.append(float(np.hypot(*query.local)) * (1.0 - 1.0 / query.level))
-                beyond = np.array(depth or [0.0])
-                summary["max_depth_beyond_wall_mm"] = float(1e3 * beyond.max())
+                summary["max_depth_beyond_wall_mm"] = 1e3 * rollout.depth_beyond_wall(
+                    skill.cylinder, slice(None, None, 10)
+                )
                 results[f"{mode}/{name}/seed{seed}"] = summary
     return {"duration_s": duration, "runs": results}
 

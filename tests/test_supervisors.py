@@ -19,16 +19,6 @@ LEVEL_TOLERANCE = 1.02  # the closed-loop tolerance stated in tests/test_closed_
 DEPTH_TOLERANCE = 0.5e-3  # m beyond the wall: near the goal the tube is ~4 mm wide, 2 % of it is 0.08 mm
 
 
-def depth_beyond_wall(cylinder, positions: np.ndarray) -> float:
-    """Largest distance (m) beyond the wall of ``cylinder`` along the section ray, over (T, 3) positions."""
-    depth = 0.0
-    for position in positions[::5]:
-        query = cylinder.locate(position)
-        if query.level > 1.0:
-            depth = max(depth, float(np.hypot(*query.local)) * (1.0 - 1.0 / query.level))
-    return depth
-
-
 class Schedule:
     """A user that hands over to the next user at given times: [(t_from, user), ...]."""
 
@@ -126,7 +116,7 @@ def test_correction_mode_deforms_the_skill_holds_the_arm_and_resumes_on_the_adap
     assert not np.allclose(skill.cylinder.centers, skill.original_cylinder.centers)
     resumed = int(3.0 / rollout.control_period)
     assert np.nanmax(rollout.level[:resumed]) <= LEVEL_TOLERANCE
-    assert depth_beyond_wall(skill.cylinder, rollout.ee_position[resumed:]) <= DEPTH_TOLERANCE
+    assert rollout.depth_beyond_wall(skill.cylinder, slice(resumed, None, 5)) <= DEPTH_TOLERANCE
 
 
 def test_correction_triggers_must_increase(approach_skill: Skill) -> None:
@@ -152,6 +142,6 @@ def test_pick_template_grasps_and_lifts_the_bottle(approach_skill: Skill) -> Non
     assert [c.target for c in supervisor.changes] == ["descend", "grasp", "lift"]
     assert float(bottle.xpos[2]) - start_height > 0.15  # carried up with the hand
     lifting = slice(round(supervisor.changes[-1].time / rollout.control_period) + 500, None)
-    assert depth_beyond_wall(skills["lift"].cylinder, rollout.ee_position[lifting]) <= DEPTH_TOLERANCE
+    assert rollout.depth_beyond_wall(skills["lift"].cylinder, lifting) <= DEPTH_TOLERANCE
     assert rollout.joint_limit_violation() == 0.0
     assert not setup.arm.data.warning.number.any()
