@@ -167,15 +167,11 @@ def demo(
 
 def _run_correction(setup: Any) -> tuple[Any, Any]:
     """Closed-loop correction: forward for 1.5 s, correction (push +z) for 0.6 s, forward again for 5.9 s."""
-    from sctqp.sim.users import ConstantUser
+    from sctqp.sim.users import ConstantUser, ScheduledUser
     from sctqp.supervisors import CorrectionSupervisor
 
     along = setup.users["along_directrix"]
-    push_up = ConstantUser([0.0, 0.0, 1.0])
-
-    def user(t: float, observation: Any) -> Any:
-        return push_up(t, observation) if 1.5 <= t < 2.1 else along(t, observation)
-
+    user = ScheduledUser([(0.0, along), (1.5, ConstantUser([0.0, 0.0, 1.0])), (2.1, along)])
     supervisor = CorrectionSupervisor(setup.skill, setup.controller, user, triggers=[1.5, 2.1])
     rollout = setup.loop.run(supervisor, 8.0, q0=setup.q_start)
     return rollout, supervisor.log[-1]

@@ -10,27 +10,13 @@ from sctqp.demos import load_example_demonstrations
 from sctqp.demos.lift import make_lift_demonstrations
 from sctqp.errors import InvalidParameterError
 from sctqp.sim.scenarios import build_panda_setup
-from sctqp.sim.users import AlongDirectrixUser, ConstantUser
+from sctqp.sim.users import AlongDirectrixUser, ConstantUser, ScheduledUser
 from sctqp.skill import Skill
 from sctqp.supervisors import CorrectionSupervisor, TemplateSupervisor
 from sctqp.template import SharedControlTemplate, TemplateState, Transition, all_of, near_end, phase_reached
 
 LEVEL_TOLERANCE = 1.02  # the closed-loop tolerance stated in tests/test_closed_loop.py
 DEPTH_TOLERANCE = 0.5e-3  # m beyond the wall: near the goal the tube is ~4 mm wide, 2 % of it is 0.08 mm
-
-
-class Schedule:
-    """A user that hands over to the next user at given times: [(t_from, user), ...]."""
-
-    def __init__(self, plan):
-        self.plan = sorted(plan, key=lambda item: item[0])
-
-    def __call__(self, t, observation):
-        current = self.plan[0][1]
-        for start, user in self.plan:
-            if t >= start:
-                current = user
-        return current(t, observation)
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +68,7 @@ def test_pick_template_switches_to_lift_at_the_goal_and_lifts(approach_skill: Sk
     assert rollout.ee_speed()[switch:].max() < 0.25  # ISO 10218 reduced speed, recovery included
     # after the switch the arm goes up the lift skill and ends near its top
     assert rollout.ee_position[-1, 2] > goal[2] + 0.1
-    assert setup.arm.data.ctrl[setup.arm._gripper_id] == 0.0  # the gripper was closed on entering "lift"
+    assert setup.arm.data.actuator("gripper").ctrl[0] == 0.0  # the gripper was closed on entering "lift"
     assert not setup.arm.data.warning.number.any()
 
 
@@ -92,7 +78,7 @@ def test_correction_mode_deforms_the_skill_holds_the_arm_and_resumes_on_the_adap
     skill = Skill(approach_skill.kmp.copy(), name="approach")
     setup = build_panda_setup(rng=np.random.default_rng(4), skill=skill)
     along = AlongDirectrixUser(frame="world")
-    user = Schedule([(0.0, along), (1.0, ConstantUser([0.0, 0.0, 1.0])), (3.0, along)])
+    user = ScheduledUser([(0.0, along), (1.0, ConstantUser([0.0, 0.0, 1.0])), (3.0, along)])
     supervisor = CorrectionSupervisor(skill, setup.controller, user, triggers=[1.0, 3.0])
     rollout = setup.loop.run(supervisor, 6.0, q0=setup.q_start)
     (log,) = supervisor.log

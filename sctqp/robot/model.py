@@ -6,6 +6,7 @@ import math
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -185,12 +186,7 @@ class RobotModel:
             ModelLoadError: the file is missing or unreadable, or names/limits are invalid.
         """
         path = Path(path)
-        if not path.is_file():
-            raise ModelLoadError(f"MJCF file not found: {path}")
-        try:
-            full = pin.buildModelFromMJCF(str(path))
-        except (RuntimeError, ValueError) as error:
-            raise ModelLoadError(f"pinocchio could not load MJCF {path}: {error}") from error
+        full = _build_pinocchio_model(path, "MJCF", pin.buildModelFromMJCF)
         return cls(
             full,
             end_effector,
@@ -216,12 +212,7 @@ class RobotModel:
             ModelLoadError: the file is missing or unreadable, or names/limits are invalid.
         """
         path = Path(path)
-        if not path.is_file():
-            raise ModelLoadError(f"URDF file not found: {path}")
-        try:
-            full = pin.buildModelFromUrdf(str(path))
-        except (RuntimeError, ValueError) as error:
-            raise ModelLoadError(f"pinocchio could not load URDF {path}: {error}") from error
+        full = _build_pinocchio_model(path, "URDF", pin.buildModelFromUrdf)
         dirs = [str(d) for d in package_dirs] if package_dirs is not None else None
         return cls(
             full,
@@ -334,3 +325,13 @@ class RobotModel:
 
 def _keys(model: pin.Model) -> list[str]:
     return [entry.key() if callable(entry.key) else entry.key for entry in model.referenceConfigurations]
+
+
+def _build_pinocchio_model(path: Path, kind: str, builder: Any) -> Any:
+    """``builder(str(path))`` (a pinocchio model parser) with errors that name the file and its ``kind``."""
+    if not path.is_file():
+        raise ModelLoadError(f"{kind} file not found: {path}")
+    try:
+        return builder(str(path))
+    except (RuntimeError, ValueError) as error:
+        raise ModelLoadError(f"pinocchio could not load {kind} {path}: {error}") from error

@@ -149,3 +149,19 @@ class StaleUser:
         if t - self._t0 >= self.stop_after:
             return None
         return self.base(t, observation)
+
+
+class ScheduledUser:
+    """Hands over between users at given times: ``plan`` is [(t_from s, user), ...], the first at once."""
+
+    def __init__(self, plan: Any) -> None:
+        self.plan = sorted(((float(start), user) for start, user in plan), key=lambda item: item[0])
+        if not self.plan:
+            raise InvalidParameterError("a schedule needs at least one (start time, user) pair")
+
+    def __call__(self, t: float, observation: Observation) -> np.ndarray | None:
+        current = self.plan[0][1]
+        for start, user in self.plan:
+            if t >= start:
+                current = user
+        return current(t, observation)
