@@ -30,6 +30,7 @@ from sctqp.skill import Skill
 
 
 def _median_seconds(function, repeats: int) -> float:
+    function()  # warm up (first calls compile numba kernels and fill caches)
     samples = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -120,6 +120,6 @@ def test_adaptation_experiment_reproduces_the_papers_claims() -> None:
     # NS-KMP keeps the motion freedom; the via-point shrinks the cylinder there
     assert freedom["ns_kmp"]["min_area_ratio_within_0.05"] > 0.9
     assert freedom["via_point"]["area_ratio_at_phase"] < 0.5
-    # the correction reuses the factor: its cost grows more slowly with N than a refactorisation
-    exponents = result["cost"]["growth_exponents"]
-    assert exponents["correction_update_s"] < exponents["via_point_full_s"]
+    # costs are reported, not asserted (speed lives in the benchmarks; tests/test_corrections.py checks that a
+    # correction reuses the cached factor instead of refactorising)
+    assert {row["N"] for row in result["cost"]["rows"]} == {50, 100, 200}
