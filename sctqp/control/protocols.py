@@ -8,7 +8,7 @@ import numpy as np
 
 from sctqp.cylinder.section_query import SectionQuery
 
-__all__ = ["CylinderLike", "KinematicModel"]
+__all__ = ["CylinderLike", "KinematicModel", "OrientationReference"]
 
 
 @runtime_checkable
@@ -59,3 +59,18 @@ class CylinderLike(Protocol):
     def end_cap_row(self, query: SectionQuery | None = None) -> tuple[np.ndarray, float]: ...
 
     def start_cap_row(self, query: SectionQuery | None = None) -> tuple[np.ndarray, float]: ...
+
+
+@runtime_checkable
+class OrientationReference(Protocol):
+    """A learned orientation over the phase, as the tick sees it (orientation tracking and the orientation cone).
+
+    tool_axis (3,): the unit tool axis in the end-effector frame whose direction the cone bounds.
+    """
+
+    tool_axis: np.ndarray
+
+    def orientation_at(self, phase: float, rotation_out: np.ndarray) -> float:
+        """Write the reference rotation (3, 3) (world <- end effector) at ``phase`` in [0, 1] (clamped) into
+        ``rotation_out`` and return the cone half-angle (rad, > 0) of the tool axis there; no allocation."""
+        ...
