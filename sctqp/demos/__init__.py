@@ -1,6 +1,12 @@
-"""Demonstrations: validation, phase normalisation, resampling, CSV/NPZ io and a synthetic generator."""
+"""Demonstrations: validation, phase normalisation, resampling, CSV/NPZ io and a synthetic generator;
+orientation demonstrations (unit quaternions over time, :mod:`sctqp.demos.orientation`)."""
 
 from sctqp.demos.demonstration import CSV_HEADER, Demonstration, DemonstrationSet
+from sctqp.demos.orientation import (
+    ORIENTATION_CSV_HEADER,
+    OrientationDemonstration,
+    OrientationDemonstrationSet,
+)
 from sctqp.demos.synthetic import (
     example_demonstrations_path,
     load_example_demonstrations,
@@ -12,6 +18,9 @@ __all__ = [
     "CSV_HEADER",
     "Demonstration",
     "DemonstrationSet",
+    "ORIENTATION_CSV_HEADER",
+    "OrientationDemonstration",
+    "OrientationDemonstrationSet",
     "example_demonstrations_path",
     "load_example_demonstrations",
     "make_approach_demonstrations",
