@@ -76,9 +76,9 @@ def normalized_quaternions(values: ArrayLike, what: str) -> np.ndarray:
     if bad.size:
         row = int(bad[0])
         raise InvalidDemonstrationError(
-            f"{what}: quaternion at row {row} has norm {norms[row]:.6g} ({bad.size} such row(s)); a quaternion "
-            f"(w, x, y, z) must have a norm within {QUATERNION_NORM_TOLERANCE:g} of 1 (it is then normalised; "
-            "zero quaternions are refused)"
+            f"{what}: quaternion at row {row} has norm {norms[row]:.6g} ({bad.size} such row(s)); a "
+            f"quaternion (w, x, y, z) must have a norm within {QUATERNION_NORM_TOLERANCE:g} of 1 (it is then "
+            "normalised; zero quaternions are refused)"
         )
     return (flat / norms[:, None]).reshape(q.shape)
 
@@ -115,7 +115,8 @@ class OrientationDemonstration:
             )
         if t.shape[0] != q.shape[0]:
             raise InvalidDemonstrationError(
-                f"{label}: {t.shape[0]} time stamps but {q.shape[0]} quaternions; they must have the same length"
+                f"{label}: {t.shape[0]} time stamps but {q.shape[0]} quaternions; they must have the same "
+                "length"
             )
         if t.shape[0] < 2:
             raise InvalidDemonstrationError(f"{label}: has {t.shape[0]} sample(s); at least 2 are needed")
@@ -267,7 +268,8 @@ class OrientationDemonstrationSet(Sequence[OrientationDemonstration]):
             tolerance = TIME_SPAN_TOLERANCE * max(p.duration, 1e-300)
             if abs(p.times[0] - o.times[0]) > tolerance or abs(p.times[-1] - o.times[-1]) > tolerance:
                 raise InvalidDemonstrationError(
-                    f"orientations: {_label(o.name, i)} spans t = {o.times[0]:.6g} .. {o.times[-1]:.6g} s but "
-                    f"position demonstration {i} ({p.name!r}) spans {p.times[0]:.6g} .. {p.times[-1]:.6g} s; "
+                    f"orientations: {_label(o.name, i)} spans t = {o.times[0]:.6g} .. {o.times[-1]:.6g} s "
+                    f"but position demonstration {i} ({p.name!r}) spans {p.times[0]:.6g} .. "
+                    f"{p.times[-1]:.6g} s; "
                     "they must be recorded on the same clock (same phases)"
                 )

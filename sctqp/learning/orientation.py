@@ -1,7 +1,7 @@
 """Orientation KMP (Huang, Abu-Dakka, Silverio, Caldwell, ICRA 2019) and its precomputed table for the tick.
 
-Quaternions are (w, x, y, z), rotations frame <- end effector. A demonstrated orientation q(s) is mapped to the
-tangent space of a reference q_ref by the logarithmic map, v(s) = log(q_ref^-1 q(s)) in R^3 (the rotation
+Quaternions are (w, x, y, z), rotations frame <- end effector. A demonstrated orientation q(s) is mapped to
+the tangent space of a reference q_ref by the logarithmic map, v(s) = log(q_ref^-1 q(s)) in R^3 (the rotation
 vector, rad: twice the quaternion logarithm u arccos(w) of the paper; q and -q give the same v, which settles
 the double cover); the 3-D signal v is learned by the position machinery (:func:`fit_reference_distribution`
 GMM/GMR and :class:`~sctqp.learning.KMP`) and mapped back, q(s) = q_ref exp(m(s)).
@@ -93,7 +93,7 @@ def quaternion_log(quaternions: ArrayLike) -> np.ndarray:
     z); q and -q give the same vector. Norms within QUATERNION_NORM_TOLERANCE of 1 are normalised."""
     q = _unit_quaternions(quaternions, "quaternions")
     flat = q.reshape(-1, 4)
-    return _rotations(flat).as_rotvec().reshape(q.shape[:-1] + (3,))
+    return _rotations(flat).as_rotvec().reshape((*q.shape[:-1], 3))
 
 
 def quaternion_exp(vectors: ArrayLike) -> np.ndarray:
@@ -103,7 +103,7 @@ def quaternion_exp(vectors: ArrayLike) -> np.ndarray:
     if v.ndim < 1 or v.shape[-1] != 3:
         raise InvalidParameterError(f"rotation vectors must have shape (..., 3), got {v.shape}")
     flat = v.reshape(-1, 3)
-    return _as_quaternions(Rotation.from_rotvec(flat)).reshape(v.shape[:-1] + (4,))
+    return _as_quaternions(Rotation.from_rotvec(flat)).reshape((*v.shape[:-1], 4))
 
 
 def sign_aligned(quaternions: ArrayLike, reference: ArrayLike) -> np.ndarray:
@@ -125,7 +125,7 @@ def markley_mean(quaternions: ArrayLike) -> np.ndarray:
 
 def _skew(v: np.ndarray) -> np.ndarray:
     """(Q, 3, 3) cross-product matrices of v (Q, 3)."""
-    out = np.zeros(v.shape[:-1] + (3, 3))
+    out = np.zeros((*v.shape[:-1], 3, 3))
     out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
     out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
     return out
@@ -328,8 +328,8 @@ class OrientationKMP:
                 raise InvalidDemonstrationError(
                     f"orientation demonstration {i} ({d.name!r}): sample {row} is "
                     f"{math.degrees(angles[row]):.1f} deg from the reference orientation; at most "
-                    f"{math.degrees(MAX_TANGENT_ANGLE):.0f} deg allowed (the tangent space folds at 180 deg): "
-                    "split the skill or choose another reference_quaternion"
+                    f"{math.degrees(MAX_TANGENT_ANGLE):.0f} deg allowed (the tangent space folds at 180 "
+                    "deg): split the skill or choose another reference_quaternion"
                 )
             tangents.append(v)
         tangent_demos = DemonstrationSet.from_arrays(
@@ -357,7 +357,7 @@ class OrientationKMP:
         q = _unit_quaternions(quaternions, "quaternions")
         flat = q.reshape(-1, 4)
         v = (self._reference_rotation.inv() * _rotations(flat)).as_rotvec()
-        return v.reshape(q.shape[:-1] + (3,))
+        return v.reshape((*q.shape[:-1], 3))
 
     def predict(self, phases: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Mean quaternions (Q, 4) (w, x, y, z, w >= 0) q_ref exp(m(s)) and the KMP covariance of the tangent
