@@ -6,6 +6,12 @@ commands deform the KMP mean ("arc_bump" by default, or the null-space term of e
 of moving the arm; the covariance, and so the section shapes, are kept; the cylinder is regenerated from the
 deformed mean, and a step that would fold it is limited (:class:`CorrectionStep`). Ending the correction
 resumes execution on the adapted cylinder. Method comparison: docs/design.md.
+
+Orientation (optional): an :class:`~sctqp.learning.orientation.OrientationKMP` learned from the same
+demonstrations' orientations, exposed to the tick as :attr:`Skill.orientation`, an
+:class:`~sctqp.learning.orientation.OrientationTrack` (a
+:class:`sctqp.control.protocols.OrientationReference`) whose cone uses the skill's confidence.
+Corrections deform the position only.
 """
 
 from __future__ import annotations
@@ -19,12 +25,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sctqp.cylinder import GeneralizedCylinder
-from sctqp.demos import DemonstrationSet
+from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet
 from sctqp.errors import InvalidParameterError, SctqpError
 from sctqp.learning import KMP
 from sctqp.learning._checks import integer, positive_number, real_number, unit_phase
 from sctqp.learning.corrections import CORRECTION_METHODS, Corrections
 from sctqp.learning.kmp import DEFAULT_CORRECTION_WIDTH
+from sctqp.learning.orientation import OrientationKMP, OrientationTrack
 
 __all__ = [
     "CORRECTION_METHODS",
@@ -74,15 +81,26 @@ class Skill:
         n_sections: number of cylinder sections, in [2, MAX_SECTIONS].
         confidence: 2-D confidence level of the section ellipses, in (0, 1).
         name: a label for plots and logs.
+        orientation: the learned orientation (:meth:`OrientationKMP.fit`), or None (position only).
 
     Attributes:
         cylinder: the current cylinder (adapted by corrections).
         original_cylinder: the cylinder of the unadapted KMP.
         phases: (n_sections,) the current cylinder's section phases, strictly increasing from 0 to 1 (not
             equally spaced).
+        orientation_model: the OrientationKMP, or None.
+        orientation: its OrientationTrack at ``confidence`` (what the tick reads), or None.
     """
 
-    def __init__(self, kmp: KMP, *, n_sections: int = 200, confidence: float = 0.95, name: str = "skill"):
+    def __init__(
+        self,
+        kmp: KMP,
+        *,
+        n_sections: int = 200,
+        confidence: float = 0.95,
+        name: str = "skill",
+        orientation: OrientationKMP | None = None,
+    ):
         if not isinstance(kmp, KMP):
             raise InvalidParameterError(f"kmp must be a KMP, got {type(kmp).__name__}")
         if kmp.dim != 3:
@@ -93,6 +111,14 @@ class Skill:
             raise InvalidParameterError(f"confidence must be in (0, 1), got {confidence!r}")
         if not isinstance(name, str):
             raise InvalidParameterError(f"name must be a string, got {type(name).__name__}")
+        if orientation is not None and not isinstance(orientation, OrientationKMP):
+            raise InvalidParameterError(
+                f"orientation must be an OrientationKMP or None, got {type(orientation).__name__}"
+            )
+        self.orientation_model = orientation
+        self.orientation: OrientationTrack | None = (
+            None if orientation is None else orientation.track(confidence=level)
+        )
         self.kmp = kmp
         self.name = name
         self.confidence = level
@@ -114,22 +140,42 @@ class Skill:
         n_sections: int = 200,
         confidence: float = 0.95,
         name: str = "skill",
+        orientations: OrientationDemonstrationSet | None = None,
         **kmp_kwargs: Any,
     ) -> Skill:
         """Fit GMM/GMR and a KMP on ``demos`` (see :meth:`KMP.fit`) and derive the cylinder.
 
         ``n_phases`` (KMP reference points) is at most ``MAX_SYSTEM_SIZE // 3`` = 1365: the KMP's cost grows
         as n_phases^3 (about 26 s at 3000 on the development machine).
+
+        ``orientations``: the same demonstrations' orientations (one per demonstration, same time stamps:
+        :meth:`OrientationDemonstrationSet.check_matches`), learned by :meth:`OrientationKMP.fit` with the
+        same ``n_phases``, ``n_components`` and ``rng`` and its default settings (tool axis z, reference the
+        Markley mean); for other settings pass ``orientation=OrientationKMP.fit(...)`` to the constructor.
         """
+        if orientations is not None:
+            if not isinstance(demos, DemonstrationSet):
+                raise InvalidParameterError(f"demos must be a DemonstrationSet, got {type(demos).__name__}")
+            if not isinstance(orientations, OrientationDemonstrationSet):
+                raise InvalidParameterError(
+                    "orientations must be an OrientationDemonstrationSet or None, got "
+                    f"{type(orientations).__name__}"
+                )
+            orientations.check_matches(demos)
         kmp = KMP.fit(demos, n_phases=n_phases, n_components=n_components, rng=rng, **kmp_kwargs)
-        return cls(kmp, n_sections=n_sections, confidence=confidence, name=name)
+        orientation = (
+            None
+            if orientations is None
+            else OrientationKMP.fit(orientations, rng=rng, n_phases=n_phases, n_components=n_components)
+        )
+        return cls(kmp, n_sections=n_sections, confidence=confidence, name=name, orientation=orientation)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the skill to ``path`` (.npz, format "sctqp-skill": :mod:`sctqp.skill_io`); returns the path.
 
-        Holds the KMP's reference distribution, hyper-parameters and corrections (the active one included):
-        :meth:`load` gives identical predictions. Raises InvalidParameterError (via-points) or
-        InvalidFileError (path not writable).
+        Holds the KMP's reference distribution, hyper-parameters and corrections (the active one included)
+        and the orientation model if any: :meth:`load` gives identical predictions. Raises
+        InvalidParameterError (via-points) or InvalidFileError (path not writable).
         """
         from sctqp.skill_io import save_skill
 
@@ -148,6 +194,8 @@ class Skill:
         active = self.kmp.active_correction
         corrections = len(self.kmp.corrections)
         state = f"{corrections} correction(s)" + (f", #{active} active" if active is not None else "")
+        if self.orientation is not None:
+            state += ", with orientation"
         start, goal = ("[" + ", ".join(f"{v:.3f}" for v in p) + "]" for p in (c.centers[0], c.centers[-1]))
         return (
             f"Skill(name={self.name!r}, KMP N={self.kmp.n_points} D={self.kmp.dim}, "

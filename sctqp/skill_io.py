@@ -1,9 +1,9 @@
 """Skill files: a versioned, pickle-free NPZ archive of a :class:`~sctqp.skill.Skill`.
 
-Format ``sctqp-skill`` version 1 (members are plain numeric or string ``.npy`` arrays, read with
+Format ``sctqp-skill`` version 2 (members are plain numeric or string ``.npy`` arrays, read with
 ``allow_pickle=False`` semantics by :func:`sctqp.demos.fileio.read_npz_arrays`):
 
-- ``format`` (1,) str "sctqp-skill"; ``format_version`` (1,) int64 = 1; ``name`` (1,) str;
+- ``format`` (1,) str "sctqp-skill"; ``format_version`` (1,) int64 = 2; ``name`` (1,) str;
   ``n_sections`` (1,) int64; ``confidence`` (1,) float64;
 - ``kmp_hyperparameters`` (6,) float64: length_scale, covariance_length_scale, regularization,
   covariance_regularization, correction_speed, covariance_scale; ``kmp_covariance_calibrated`` (1,) int64
@@ -13,12 +13,22 @@ Format ``sctqp-skill`` version 1 (members are plain numeric or string ``.npy`` a
 - the corrections (C of them): ``correction_phases`` (C,), ``correction_methods`` (C,) str,
   ``correction_amounts`` (C, 3) m, ``correction_widths`` (C,) m, ``correction_centres`` (C,) m,
   ``correction_arc`` (C, G) m and ``correction_grid`` (C, G) (the arc-length bump profiles; zeros for
-  "paper_eq2"), ``correction_active`` (1,) int64 (-1: none), ``correction_weight_shift`` (N, 3).
+  "paper_eq2"), ``correction_active`` (1,) int64 (-1: none), ``correction_weight_shift`` (N, 3);
+- the orientation model (:class:`~sctqp.learning.orientation.OrientationKMP`), all or none of:
+  ``orientation_reference_quaternion`` (4,) (w, x, y, z), ``orientation_tool_axis`` (3,),
+  ``orientation_half_angle_limits`` (2,) rad, ``orientation_track_samples`` (1,) int64,
+  ``orientation_kmp_hyperparameters`` (6,) and ``orientation_kmp_covariance_calibrated`` (1,) as above, and
+  its tangent KMP's reference ``orientation_reference_phases`` (M,), ``orientation_reference_means``
+  (M, 3) rad, ``orientation_reference_covariances`` (M, 3, 3) rad^2.
+
+Version 1 (no orientation members) is read as well; version 2 is written, so that an older reader refuses
+a file with orientation instead of dropping it.
 
 Loading rebuilds the KMP from the reference and hyper-parameters (deterministic), recomputes the correction
 columns from the stored profiles and restores the stored weight shift, so the predictions (mean, covariance,
-cylinder queries) are bit-identical to the saved skill's. Not saved: via-points (refused by
-:func:`save_skill`) and the last correction step (:meth:`Skill.section_velocity` is zero after a load).
+cylinder queries, orientation track) are bit-identical to the saved skill's. Not saved: via-points and
+corrections of the orientation KMP (both refused by :func:`save_skill`) and the last correction step
+(:meth:`Skill.section_velocity` is zero after a load).
 """
 
 from __future__ import annotations
@@ -40,14 +50,18 @@ from sctqp.demos.fileio import (
 from sctqp.errors import InvalidFileError, InvalidParameterError, SctqpError
 
 if TYPE_CHECKING:
+    from sctqp.learning import KMP
+    from sctqp.learning.orientation import OrientationKMP
     from sctqp.skill import Skill
 
-__all__ = ["SKILL_FORMAT", "SKILL_FORMAT_VERSION", "load_skill", "save_skill"]
+__all__ = ["SKILL_FORMAT", "SKILL_FORMAT_VERSION", "SKILL_FORMAT_VERSIONS_READ", "load_skill", "save_skill"]
 
 SKILL_FORMAT = "sctqp-skill"
 """The ``format`` field of a skill file."""
-SKILL_FORMAT_VERSION = 1
-"""The ``format_version`` this code writes and reads."""
+SKILL_FORMAT_VERSION = 2
+"""The ``format_version`` this code writes (it reads this and the versions in SKILL_FORMAT_VERSIONS_READ)."""
+SKILL_FORMAT_VERSIONS_READ = (1, 2)
+"""The ``format_version`` values this code reads (1: without orientation)."""
 
 _MAX_POINTS = 4096
 _MAX_CORRECTIONS = 10_000
@@ -76,6 +90,19 @@ _BODY = {
     "correction_grid": ArraySpec("f", (None, None), _MAX_CORRECTIONS, 8 * _MAX_GRID, "corrections"),
     "correction_active": ArraySpec("iu", (1,), 1, 8, "an integer"),
     "correction_weight_shift": ArraySpec("f", (None, 3), _MAX_POINTS, 8, "reference points"),
+}
+_ORIENTATION = {
+    "orientation_reference_quaternion": ArraySpec("f", (4,), 4, 8, "a quaternion"),
+    "orientation_tool_axis": ArraySpec("f", (3,), 3, 8, "a 3-D axis"),
+    "orientation_half_angle_limits": ArraySpec("f", (2,), 2, 8, "2 floats"),
+    "orientation_track_samples": ArraySpec("iu", (1,), 1, 8, "an integer"),
+    "orientation_kmp_hyperparameters": ArraySpec("f", (6,), 6, 8, "6 floats"),
+    "orientation_kmp_covariance_calibrated": ArraySpec("iub", (1,), 1, 8, "an integer flag"),
+    "orientation_reference_phases": ArraySpec("f", (None,), _MAX_POINTS, 8, "reference phases"),
+    "orientation_reference_means": ArraySpec("f", (None, 3), _MAX_POINTS, 8, "reference means"),
+    "orientation_reference_covariances": ArraySpec(
+        "f", (None, 3, 3), _MAX_POINTS, 8, "reference covariances"
+    ),
 }
 
 
@@ -120,23 +147,21 @@ def save_skill(skill: Skill, path: str | os.PathLike[str]) -> Path:
         n = profile.grid.shape[0]
         arc[index, :n], grid[index, :n] = profile.arc, profile.grid
         widths[index], centres[index] = profile.width, profile.centre
-    hyper = np.array(
-        [
-            kmp.length_scale,
-            kmp.covariance_length_scale,
-            kmp.regularization,
-            kmp.covariance_regularization,
-            kmp.correction_speed,
-            kmp.covariance_scale,
-        ]
-    )
+    model = skill.orientation_model
+    if model is not None:
+        tangent = model.kmp
+        if tangent.reference is not tangent.original_reference or tangent.corrections:
+            raise InvalidParameterError(
+                f"skill {skill.name!r}: its orientation KMP has via-points or corrections, which skill files "
+                "do not hold"
+            )
     arrays = {
         "format": np.array([SKILL_FORMAT]),
         "format_version": np.array([SKILL_FORMAT_VERSION], dtype=np.int64),
         "name": np.array([skill.name]),
         "n_sections": np.array([skill.n_sections], dtype=np.int64),
         "confidence": np.array([skill.confidence]),
-        "kmp_hyperparameters": hyper,
+        "kmp_hyperparameters": _hyperparameters(kmp),
         "kmp_covariance_calibrated": np.array([int(_is_calibrated(kmp))], dtype=np.int64),
         "reference_phases": np.asarray(reference.phases),
         "reference_means": np.asarray(reference.means),
@@ -151,9 +176,38 @@ def save_skill(skill: Skill, path: str | os.PathLike[str]) -> Path:
         "correction_active": np.array([-1 if c.active is None else c.active], dtype=np.int64),
         "correction_weight_shift": c.weight_shift,
     }
+    if model is not None:
+        tangent_reference = model.kmp.original_reference
+        arrays |= {
+            "orientation_reference_quaternion": np.asarray(model.reference_quaternion),
+            "orientation_tool_axis": np.asarray(model.tool_axis),
+            "orientation_half_angle_limits": np.array([model.min_half_angle, model.max_half_angle]),
+            "orientation_track_samples": np.array([model.n_track_samples], dtype=np.int64),
+            "orientation_kmp_hyperparameters": _hyperparameters(model.kmp),
+            "orientation_kmp_covariance_calibrated": np.array(
+                [int(_is_calibrated(model.kmp))], dtype=np.int64
+            ),
+            "orientation_reference_phases": np.asarray(tangent_reference.phases),
+            "orientation_reference_means": np.asarray(tangent_reference.means),
+            "orientation_reference_covariances": np.asarray(tangent_reference.covariances),
+        }
     with open_for_writing(target, "skill NPZ", binary=True) as handle:
         np.savez(handle, **arrays)  # type: ignore[arg-type]
     return target
+
+
+def _hyperparameters(kmp: KMP) -> np.ndarray:
+    """(6,) the KMP's hyper-parameters in the file's order."""
+    return np.array(
+        [
+            kmp.length_scale,
+            kmp.covariance_length_scale,
+            kmp.regularization,
+            kmp.covariance_regularization,
+            kmp.correction_speed,
+            kmp.covariance_scale,
+        ]
+    )
 
 
 def _is_calibrated(kmp: object) -> bool:
@@ -184,12 +238,14 @@ def load_skill(path: str | os.PathLike[str]) -> Skill:
     if name != SKILL_FORMAT:
         raise InvalidFileError(f"{where}: format {name!r:.60}, not a {SKILL_FORMAT!r} file")
     version = int(header["format_version"][0])
-    if version != SKILL_FORMAT_VERSION:
+    if version not in SKILL_FORMAT_VERSIONS_READ:
         raise InvalidFileError(
             f"{where}: {SKILL_FORMAT} format version {version}; "
-            f"this sctqp reads version {SKILL_FORMAT_VERSION}"
+            f"this sctqp reads versions {', '.join(str(v) for v in SKILL_FORMAT_VERSIONS_READ)}"
         )
     data = read_npz_arrays_as(target, where, _BODY, f"the arrays of a {SKILL_FORMAT} file")
+    if version >= 2 and any(name in _ORIENTATION for name in _member_names(target, where)):
+        data |= read_npz_arrays_as(target, where, _ORIENTATION, "part of the orientation arrays")
     try:
         return _build(data, where)
     except InvalidFileError:
@@ -213,8 +269,53 @@ def read_npz_arrays_as(
     raise InvalidFileError(f"{where}: not a {SKILL_FORMAT} file, missing {what} ({', '.join(missing)})")
 
 
-def _build(data: dict[str, np.ndarray], where: str) -> Skill:
+def _kmp(data: dict[str, np.ndarray], prefix: str, where: str) -> KMP:
+    """The KMP of the ``{prefix}reference_*`` and ``{prefix}kmp_*`` arrays (deterministic rebuild)."""
     from sctqp.learning import KMP, ReferenceDistribution
+
+    phases = data[f"{prefix}reference_phases"]
+    for key in (f"{prefix}reference_means", f"{prefix}reference_covariances"):
+        if data[key].shape[0] != phases.shape[0]:
+            raise InvalidFileError(
+                f"{where}: {key} has {data[key].shape[0]} rows, {prefix}reference_phases {phases.shape[0]}"
+            )
+    length, cov_length, lam, lam_c, speed, scale = (float(v) for v in data[f"{prefix}kmp_hyperparameters"])
+    calibrated = bool(data[f"{prefix}kmp_covariance_calibrated"][0])
+    reference = ReferenceDistribution(
+        phases.copy(), data[f"{prefix}reference_means"].copy(), data[f"{prefix}reference_covariances"].copy()
+    )
+    kmp = KMP(
+        reference,
+        length_scale=length,
+        covariance_length_scale=cov_length,
+        regularization=lam,
+        covariance_regularization=lam_c,
+        covariance_scale="calibrated" if calibrated else scale,
+        correction_speed=speed,
+    )
+    if calibrated and not abs(kmp.covariance_scale - scale) <= 1e-9 * abs(scale):
+        raise InvalidFileError(
+            f"{where}: the recomputed {prefix}covariance scale {kmp.covariance_scale:.12g} differs from the "
+            f"stored {scale:.12g} (corrupt file)"
+        )
+    return kmp
+
+
+def _orientation(data: dict[str, np.ndarray], where: str) -> OrientationKMP:
+    from sctqp.learning.orientation import OrientationKMP
+
+    low, high = (float(v) for v in data["orientation_half_angle_limits"])
+    return OrientationKMP(
+        _kmp(data, "orientation_", where),
+        data["orientation_reference_quaternion"].copy(),
+        tool_axis=data["orientation_tool_axis"].copy(),
+        min_half_angle=low,
+        max_half_angle=high,
+        n_track_samples=int(data["orientation_track_samples"][0]),
+    )
+
+
+def _build(data: dict[str, np.ndarray], where: str) -> Skill:
     from sctqp.learning.corrections import CORRECTION_METHODS, BumpProfile
     from sctqp.skill import Skill
 
@@ -249,30 +350,13 @@ def _build(data: dict[str, np.ndarray], where: str) -> Skill:
             f"{where}: correction_active {active} is not -1 or one of the {count} corrections"
         )
 
-    length, cov_length, lam, lam_c, speed, scale = (float(v) for v in data["kmp_hyperparameters"])
-    calibrated = bool(data["kmp_covariance_calibrated"][0])
-    reference = ReferenceDistribution(
-        phases.copy(), data["reference_means"].copy(), data["reference_covariances"].copy()
-    )
-    kmp = KMP(
-        reference,
-        length_scale=length,
-        covariance_length_scale=cov_length,
-        regularization=lam,
-        covariance_regularization=lam_c,
-        covariance_scale="calibrated" if calibrated else scale,
-        correction_speed=speed,
-    )
-    if calibrated and not abs(kmp.covariance_scale - scale) <= 1e-9 * abs(scale):
-        raise InvalidFileError(
-            f"{where}: the recomputed covariance scale {kmp.covariance_scale:.12g} differs from the stored "
-            f"{scale:.12g} (corrupt file)"
-        )
+    kmp = _kmp(data, "", where)
     skill = Skill(
         kmp,
         n_sections=int(data["n_sections"][0]),
         confidence=float(data["confidence"][0]),
         name=str(data["name"][0]),
+        orientation=_orientation(data, where) if "orientation_tool_axis" in data else None,
     )
     if count == 0:
         return skill

@@ -286,15 +286,15 @@ def anchor_skill(
     The KMP's reference distribution is moved by :func:`transform_reference` and a KMP with the same
     hyperparameters is built on it (``covariance_scale``: "calibrated", as :meth:`Skill.learn` does, is
     invariant under rigid transforms; or a fixed scale); the cylinder has the same number of sections and
-    confidence. Corrections of ``skill`` are not carried over. Cost: one KMP
-    factorisation and one cylinder build (a few ms for 100 phases).
+    confidence; its orientation, if any, is left-multiplied by R. Corrections of ``skill`` are not carried
+    over. Cost: one KMP factorisation and one cylinder build (a few ms for 100 phases).
 
     Raises:
         InvalidParameterError: not a Skill, a bad rotation or translation.
     """
     if not isinstance(skill, Skill):
         raise InvalidParameterError(f"skill must be a Skill, got {skill!r}")
-    kmp = skill.kmp
+    kmp, model = skill.kmp, skill.orientation_model
     reference = transform_reference(kmp.original_reference, rotation, translation)
     anchored = KMP(
         reference,
@@ -310,6 +310,7 @@ def anchor_skill(
         n_sections=skill.n_sections,
         confidence=skill.confidence,
         name=skill.name if name is None else _name("name", name),
+        orientation=None if model is None else model.transformed(rotation),
     )
 
 

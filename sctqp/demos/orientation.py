@@ -80,7 +80,9 @@ def normalized_quaternions(values: ArrayLike, what: str) -> np.ndarray:
             f"quaternion (w, x, y, z) must have a norm within {QUATERNION_NORM_TOLERANCE:g} of 1 (it is then "
             "normalised; zero quaternions are refused)"
         )
-    return (flat / norms[:, None]).reshape(q.shape)
+    # rows already unit to rounding are kept bit for bit (normalising twice gives the same numbers)
+    scale = np.where(np.abs(norms - 1.0) <= 4.0 * np.finfo(np.float64).eps, 1.0, norms)
+    return (flat / scale[:, None]).reshape(q.shape)
 
 
 def _label(name: str, index: int | None) -> str:
