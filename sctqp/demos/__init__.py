@@ -16,9 +16,9 @@ from sctqp.demos.synthetic import (
 
 __all__ = [
     "CSV_HEADER",
+    "ORIENTATION_CSV_HEADER",
     "Demonstration",
     "DemonstrationSet",
-    "ORIENTATION_CSV_HEADER",
     "OrientationDemonstration",
     "OrientationDemonstrationSet",
     "example_demonstrations_path",

@@ -194,7 +194,7 @@ class OrientationTrack:
         self.quaternions = q
         self.half_angles = half
         self.phases = np.linspace(0.0, 1.0, m)
-        for a in (self.tool_axis, self.quaternions, self.half_angles, self.phases):
+        for a in (self.quaternions, self.half_angles, self.phases):  # tool_axis stays writable (numba)
             a.flags.writeable = False
         self._last = m - 1
         self._table = [(*row, h) for row, h in zip(q.tolist(), half.tolist(), strict=True)]
@@ -280,7 +280,6 @@ class OrientationKMP:
         self.reference_quaternion = ref
         self.reference_quaternion.flags.writeable = False
         self.tool_axis = _unit_vector(tool_axis, "tool_axis")
-        self.tool_axis.flags.writeable = False
         self.min_half_angle, self.max_half_angle = _half_angle_limits(min_half_angle, max_half_angle)
         self.n_track_samples = integer(
             n_track_samples, "n_track_samples", minimum=2, maximum=_MAX_TRACK_SAMPLES
