@@ -1,4 +1,5 @@
-"""Skill: KMP + cylinder, and the correction mode that deforms the cylinder through the null-space term.
+"""Skill: KMP + cylinder, the correction mode that deforms the cylinder through the null-space term, and the
+optional orientation (learned from the demos' quaternions, moved by anchoring).
 
 Also pins the regularity of the learned tube on the bundled demos (no folds, smoothly turning section
 frames, demonstrations inside) so that it cannot silently regress.
@@ -6,13 +7,19 @@ frames, demonstrations inside) so that it cannot silently regress.
 
 from __future__ import annotations
 
+from importlib import resources
+
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from sctqp.control.protocols import OrientationReference
 from sctqp.cylinder import GeneralizedCylinder
-from sctqp.demos import load_example_demonstrations
-from sctqp.errors import InvalidParameterError
+from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet, load_example_demonstrations
+from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
+from sctqp.learning.orientation import OrientationKMP, OrientationTrack
 from sctqp.skill import Skill
+from sctqp.template import anchor_skill
 
 
 @pytest.fixture(scope="module")
@@ -204,3 +211,70 @@ def test_skill_boundaries(learned_skill: Skill) -> None:
     with pytest.raises(InvalidParameterError, match="phase"):
         learned_skill.section_velocity("abc", 0.01)  # type: ignore[arg-type]
     assert not learned_skill.correcting
+
+
+# ---------------------------------------------------------------- orientation
+def _pick(skill: str) -> tuple[DemonstrationSet, OrientationDemonstrationSet]:
+    data = resources.files("sctqp") / "data"
+    return (
+        DemonstrationSet.load_csv(str(data / f"pick_{skill}.csv")),
+        OrientationDemonstrationSet.load_csv(str(data / f"pick_{skill}_orientations.csv")),
+    )
+
+
+@pytest.fixture(scope="module")
+def oriented_skill() -> Skill:
+    positions, orientations = _pick("lift")
+    return Skill.learn(positions, orientations=orientations, rng=np.random.default_rng(0), name="lift")
+
+
+def test_learned_skill_carries_the_orientation(oriented_skill: Skill) -> None:
+    _, orientations = _pick("lift")
+    model = OrientationKMP.fit(orientations, rng=np.random.default_rng(0))
+    track = oriented_skill.orientation
+    assert isinstance(track, OrientationTrack) and isinstance(track, OrientationReference)
+    assert isinstance(oriented_skill.orientation_model, OrientationKMP)
+    np.testing.assert_array_equal(
+        oriented_skill.orientation_model.predict_mean(track.phases), track.quaternions
+    )
+    np.testing.assert_array_equal(model.predict_mean(track.phases), track.quaternions)
+    np.testing.assert_array_equal(
+        track.half_angles, model.half_angles(track.phases, oriented_skill.confidence)
+    )
+    assert "with orientation" in repr(oriented_skill)
+    # a lower confidence gives a narrower cone where it is not clipped
+    narrow = Skill(
+        oriented_skill.kmp, confidence=0.5, orientation=oriented_skill.orientation_model
+    ).orientation
+    assert narrow is not None and np.all(narrow.half_angles <= track.half_angles)
+    assert np.any(narrow.half_angles < track.half_angles)
+    plain = Skill(oriented_skill.kmp)
+    assert plain.orientation is None and plain.orientation_model is None
+
+
+def test_anchoring_moves_the_orientation(oriented_skill: Skill) -> None:
+    rotation = Rotation.from_euler("z", -50.0, degrees=True).as_matrix()
+    anchored = anchor_skill(oriented_skill, rotation, np.array([0.4, 0.1, 0.0]))
+    assert oriented_skill.orientation is not None and anchored.orientation is not None
+    a, b = np.empty((3, 3)), np.empty((3, 3))
+    for phase in np.linspace(0.0, 1.0, 23):
+        half = oriented_skill.orientation.orientation_at(phase, a)
+        np.testing.assert_allclose(anchored.orientation.orientation_at(phase, b), half, rtol=1e-9)
+        np.testing.assert_allclose(b, rotation @ a, atol=1e-12)
+    assert anchor_skill(Skill(oriented_skill.kmp), rotation, np.zeros(3)).orientation is None
+
+
+def test_orientation_demos_must_match_the_position_demos() -> None:
+    positions, orientations = _pick("lift")
+    _, other = _pick("descend")
+    rng = np.random.default_rng(0)
+    with pytest.raises(InvalidDemonstrationError, match="orientations: 7 orientation demonstration"):
+        Skill.learn(positions, orientations=orientations[:7], rng=rng)
+    with pytest.raises(InvalidDemonstrationError, match="same clock"):
+        Skill.learn(positions, orientations=other, rng=rng)
+    with pytest.raises(InvalidParameterError, match="orientations must be an OrientationDemonstrationSet"):
+        Skill.learn(positions, orientations=list(orientations), rng=rng)  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameterError, match="demos must be a DemonstrationSet"):
+        Skill.learn(list(positions), orientations=orientations, rng=rng)  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameterError, match="orientation must be an OrientationKMP"):
+        Skill(Skill.learn(positions, rng=rng).kmp, orientation=orientations)  # type: ignore[arg-type]

@@ -5,18 +5,20 @@ from __future__ import annotations
 
 import re
 import zipfile
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sctqp.cylinder import GeneralizedCylinder
-from sctqp.demos import load_example_demonstrations
+from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet, load_example_demonstrations
 from sctqp.errors import InvalidFileError, InvalidParameterError
 from sctqp.learning import KMP
+from sctqp.learning.orientation import OrientationKMP
 from sctqp.sim.scenarios import build_pick_states, pick_skills
 from sctqp.skill import Skill
-from sctqp.skill_io import SKILL_FORMAT, SKILL_FORMAT_VERSION
+from sctqp.skill_io import SKILL_FORMAT, SKILL_FORMAT_VERSION, SKILL_FORMAT_VERSIONS_READ
 from sctqp.template import TemplateContext, anchor_skill
 from sctqp.template_io import (
     TEMPLATE_FORMAT,
@@ -235,7 +237,7 @@ BAD_SKILL_FILES = {
     "demonstrations": rf"not a {SKILL_FORMAT} file, missing a format and format_version field",
     "other_format": rf"format 'sctqp-template', not a '{SKILL_FORMAT}' file",
     "other_version": (
-        rf"format version {SKILL_FORMAT_VERSION + 1}; this sctqp reads version {SKILL_FORMAT_VERSION}"
+        rf"format version {SKILL_FORMAT_VERSION + 1}; this sctqp reads versions 1, {SKILL_FORMAT_VERSION}"
     ),
     "missing_member": r"missing the arrays of a sctqp-skill file \(reference_means\)",
     "pickled": r"array 'name': holds Python objects",
@@ -452,3 +454,132 @@ def test_template_file_that_is_missing_a_directory_or_a_skill_archive(
         with pytest.raises(InvalidFileError, match=pattern) as caught:
             load_template(path)
         assert "\n" not in str(caught.value)
+
+
+# ---------------------------------------------------------------- orientation
+def _pick_lift() -> tuple[DemonstrationSet, OrientationDemonstrationSet]:
+    data = resources.files("sctqp") / "data"
+    return (
+        DemonstrationSet.load_csv(str(data / "pick_lift.csv")),
+        OrientationDemonstrationSet.load_csv(str(data / "pick_lift_orientations.csv")),
+    )
+
+
+@pytest.fixture(scope="module")
+def oriented_skill() -> Skill:
+    positions, orientations = _pick_lift()
+    return Skill.learn(positions, orientations=orientations, rng=np.random.default_rng(0), name="lift")
+
+
+def _assert_same_orientation(a: Skill, b: Skill) -> None:
+    model_a, model_b = a.orientation_model, b.orientation_model
+    assert (
+        model_a is not None
+        and model_b is not None
+        and a.orientation is not None
+        and b.orientation is not None
+    )
+    np.testing.assert_array_equal(model_a.reference_quaternion, model_b.reference_quaternion)
+    np.testing.assert_array_equal(model_a.tool_axis, model_b.tool_axis)
+    assert (model_a.min_half_angle, model_a.max_half_angle, model_a.n_track_samples) == (
+        model_b.min_half_angle,
+        model_b.max_half_angle,
+        model_b.n_track_samples,
+    )
+    for got, want in zip(model_a.predict(QUERY_PHASES), model_b.predict(QUERY_PHASES), strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(
+        model_a.body_covariance(QUERY_PHASES), model_b.body_covariance(QUERY_PHASES)
+    )
+    np.testing.assert_array_equal(a.orientation.quaternions, b.orientation.quaternions)
+    np.testing.assert_array_equal(a.orientation.half_angles, b.orientation.half_angles)
+    np.testing.assert_array_equal(a.orientation.tool_axis, b.orientation.tool_axis)
+    out_a, out_b = np.empty((3, 3)), np.empty((3, 3))
+    for phase in np.linspace(-0.1, 1.1, 41):
+        assert a.orientation.orientation_at(phase, out_a) == b.orientation.orientation_at(phase, out_b)
+        np.testing.assert_array_equal(out_a, out_b)
+
+
+def test_round_trip_keeps_the_orientation(oriented_skill: Skill, tmp_path: Path) -> None:
+    loaded = Skill.load(oriented_skill.save(tmp_path / "lift.npz"))
+    _assert_same_skill(oriented_skill, loaded)
+    _assert_same_orientation(oriented_skill, loaded)
+    # other cone settings and a fixed covariance scale survive too
+    _, orientations = _pick_lift()
+    model = OrientationKMP.fit(
+        orientations,
+        rng=np.random.default_rng(0),
+        tool_axis=[1.0, 0.0, 0.0],
+        min_half_angle=0.01,
+        max_half_angle=0.3,
+        n_track_samples=57,
+        covariance_scale=1e-4,
+        n_phases=60,
+    )
+    custom = Skill(oriented_skill.kmp.copy(), confidence=0.8, orientation=model, name="custom")
+    again = Skill.load(custom.save(tmp_path / "custom.npz"))
+    _assert_same_orientation(custom, again)
+    assert again.orientation is not None and again.orientation.n_samples == 57
+
+
+def test_version_1_files_without_orientation_still_load(corrected_skill: Skill, tmp_path: Path) -> None:
+    assert SKILL_FORMAT_VERSIONS_READ == (1, 2)
+    current = corrected_skill.save(tmp_path / "v2.npz")
+    old = _rewrite(current, tmp_path / "v1.npz", format_version=np.array([1]))
+    loaded = Skill.load(old)
+    _assert_same_skill(corrected_skill, loaded)
+    assert loaded.orientation is None and loaded.orientation_model is None
+
+
+def test_a_skill_whose_orientation_kmp_has_corrections_is_not_saved(
+    oriented_skill: Skill, tmp_path: Path
+) -> None:
+    model = oriented_skill.orientation_model
+    assert model is not None
+    tangent = model.kmp.copy()
+    tangent.start_correction(0.5)
+    tangent.apply_correction_command([1.0, 0.0, 0.0], 0.1)
+    changed = Skill(
+        oriented_skill.kmp, orientation=OrientationKMP(tangent, model.reference_quaternion), name="changed"
+    )
+    with pytest.raises(InvalidParameterError, match="orientation KMP has via-points or corrections"):
+        changed.save(tmp_path / "changed.npz")
+    assert not (tmp_path / "changed.npz").exists()
+
+
+BAD_ORIENTATION_FILES = {
+    "partial": (
+        {"orientation_tool_axis": None},
+        r"missing part of the orientation arrays \(orientation_tool_axis\)",
+    ),
+    "zero_axis": (
+        {"orientation_tool_axis": np.zeros(3)},
+        r"holds values a skill cannot have \(tool_axis must be a non-zero",
+    ),
+    "nan": (
+        {"orientation_reference_quaternion": np.array([np.nan, 0.0, 0.0, 1.0])},
+        r"holds NaN or infinite",
+    ),
+    "rows": ("rows", r"orientation_reference_means has 99 rows, orientation_reference_phases 100"),
+    "limits": (
+        {"orientation_half_angle_limits": np.array([0.5, 0.1])},
+        r"min_half_angle \(0\.5 rad\) must not exceed max_half_angle",
+    ),
+}
+
+
+@pytest.mark.parametrize("kind", list(BAD_ORIENTATION_FILES))
+def test_bad_orientation_members_give_one_line_naming_the_file(
+    kind: str, oriented_skill: Skill, tmp_path: Path
+) -> None:
+    good = oriented_skill.save(tmp_path / "good.npz")
+    changes, pattern = BAD_ORIENTATION_FILES[kind]
+    if changes == "rows":
+        with np.load(good, allow_pickle=False) as archive:
+            changes = {"orientation_reference_means": archive["orientation_reference_means"][:-1].copy()}
+    path = _rewrite(good, tmp_path / f"{kind}.npz", **changes)
+    with pytest.raises(InvalidFileError) as caught:
+        Skill.load(path)
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith(str(path)), message
+    assert re.search(pattern, message), message
