@@ -3,8 +3,10 @@
 Modules: :mod:`~sctqp.learning.reference` (GMM/GMR), :mod:`~sctqp.learning.kmp` (the KMP),
 :mod:`~sctqp.learning.system` (kernel, factored K + lambda Sigma, via-point updates),
 :mod:`~sctqp.learning.covariance` (C(s)), :mod:`~sctqp.learning.corrections` (eq. 2 corrections),
-:mod:`~sctqp.learning.cholesky` (factor helpers). The building blocks in system, covariance and corrections
-are used by :class:`KMP` and take already validated arrays; the names below validate their arguments.
+:mod:`~sctqp.learning.cholesky` (factor helpers), :mod:`~sctqp.learning.orientation` (the orientation KMP on
+quaternions' tangent vectors and its OrientationTrack table). The building blocks in system, covariance and
+corrections are used by :class:`KMP` and take already validated arrays; the names below validate their
+arguments.
 """
 
 from sctqp.learning.corrections import Corrections
@@ -14,6 +16,13 @@ from sctqp.learning.kmp import (
     MAX_LENGTH_SCALE,
     MAX_SYSTEM_SIZE,
     MIN_REGULARIZED_VARIANCE,
+)
+from sctqp.learning.orientation import (
+    OrientationKMP,
+    OrientationTrack,
+    markley_mean,
+    quaternion_exp,
+    quaternion_log,
 )
 from sctqp.learning.reference import (
     MAX_PHASES,
@@ -34,7 +43,12 @@ __all__ = [
     "MIN_REGULARIZED_VARIANCE",
     "Corrections",
     "GaussianMixtureRegression",
+    "OrientationKMP",
+    "OrientationTrack",
     "ReferenceDistribution",
     "fit_gmm",
     "fit_reference_distribution",
+    "markley_mean",
+    "quaternion_exp",
+    "quaternion_log",
 ]
