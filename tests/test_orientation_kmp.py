@@ -426,3 +426,22 @@ def test_slightly_non_unit_quaternions_are_normalised() -> None:
         OrientationDemonstrationSet.from_arrays([q], [[0.0, 1.0]], names=["a", "b"])
     with pytest.raises(InvalidDemonstrationError, match="1 time arrays for 2 quaternion arrays"):
         OrientationDemonstrationSet.from_arrays([q, q], [[0.0, 1.0]])
+
+
+def test_learning_in_another_frame_equals_transforming_the_model(
+    pick_models: dict[str, tuple[OrientationDemonstrationSet, OrientationKMP]],
+) -> None:
+    demos, model = pick_models["descend"]
+    rotation = Rotation.from_euler("zx", [80.0, 10.0], degrees=True).as_matrix()
+    learned = OrientationKMP.fit(demos.transformed(rotation), rng=np.random.default_rng(0))
+    moved = model.transformed(rotation)
+    assert _angles_deg(learned.predict_mean(GRID), moved.predict_mean(GRID)).max() < 1e-8
+    np.testing.assert_allclose(
+        learned.body_covariance(GRID), moved.body_covariance(GRID), rtol=1e-6, atol=1e-14
+    )
+    # back to the first frame: the demos come back
+    back = demos.transformed(rotation).transformed(rotation.T)
+    for a, b in zip(demos, back, strict=True):
+        assert _angles_deg(a.quaternions, b.quaternions).max() < 1e-9
+    with pytest.raises(InvalidParameterError, match="rotation"):
+        demos.transformed(np.eye(4))

@@ -24,6 +24,7 @@ from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.spatial.transform import Rotation
 
 from sctqp.demos.demonstration import DemonstrationSet
 from sctqp.demos.fileio import checked_path, describe_path, open_for_writing, read_csv_columns
@@ -253,6 +254,34 @@ class OrientationDemonstrationSet(Sequence[OrientationDemonstration]):
                 for t, q in zip(d.times.tolist(), d.quaternions.tolist(), strict=True):
                     handle.write(d.name + "," + ",".join(repr(float(v)) for v in (t, *q)) + "\n")
         return target
+
+    def transformed(self, rotation: ArrayLike) -> OrientationDemonstrationSet:
+        """The set in another frame: every quaternion left-multiplied by ``rotation`` (3, 3), e.g. R_object^T
+        to turn world orientations into an object frame's (R_object: world <- object)."""
+        try:
+            r = np.array(np.asarray(rotation), dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(
+                f"rotation must be a (3, 3) rotation matrix, got {rotation!r:.80}"
+            ) from None
+        if (
+            r.shape != (3, 3)
+            or not np.all(np.isfinite(r))
+            or np.abs(r.T @ r - np.eye(3)).max() > 1e-9
+            or np.linalg.det(r) <= 0.0
+        ):
+            raise InvalidParameterError(
+                "rotation must be a proper (3, 3) rotation matrix (R^T R = I, det R = +1)"
+            )
+        turn = Rotation.from_matrix(r)
+        return OrientationDemonstrationSet(
+            OrientationDemonstration(
+                d.times,
+                (turn * Rotation.from_quat(d.quaternions, scalar_first=True)).as_quat(scalar_first=True),
+                d.name,
+            )
+            for d in self._demos
+        )
 
     def check_matches(self, positions: DemonstrationSet) -> None:
         """Raise InvalidDemonstrationError unless ``positions`` has as many demonstrations, each spanning the
