@@ -294,7 +294,14 @@ def test_track_implements_the_protocol_and_interpolates_the_prediction(
     )
     # the phase is clamped; NaN reads as 0
     reference = np.empty((3, 3))
-    for phase, clamped in ((-3.0, 0.0), (7.0, 1.0), (math.nan, 0.0), (1.0, 1.0)):
+    for phase, clamped in (
+        (-3.0, 0.0),
+        (7.0, 1.0),
+        (math.nan, 0.0),
+        (1.0, 1.0),
+        (math.inf, 1.0),
+        (-math.inf, 0.0),
+    ):
         h = track.orientation_at(phase, out)
         assert h == track.orientation_at(clamped, reference)
         np.testing.assert_array_equal(out, reference)
