@@ -63,7 +63,7 @@ class CylinderLike(Protocol):
 
 @runtime_checkable
 class OrientationReference(Protocol):
-    """A learned orientation over the phase, as the tick sees it (orientation tracking and the orientation cone).
+    """A learned orientation over the phase, as the tick sees it (orientation tracking, the orientation cone).
 
     tool_axis (3,): the unit tool axis in the end-effector frame whose direction the cone bounds.
     """
