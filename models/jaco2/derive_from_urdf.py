@@ -32,6 +32,9 @@ CAPSULE_RADIUS = {"link_base": 0.045, "link_1": 0.045, "link_2": 0.04, "link_3":
 HAND_LENGTH = 0.09  # m, hand capsule along link 6's -z axis, ending before the finger bases
 FINGER_RANGE = (0.0, 1.3)  # rad: 0 open, 1.3 closed (the URDF's finger limit is 1.51)
 FINGER_RADIUS = 0.01
+# grasp_site: the point held between the finger tips on a 7 cm bottle, GRASP_DEPTH m beyond the end effector
+# along the hand's axis (link 6's -z), with the end effector's orientation
+GRASP_DEPTH = 0.02
 # home: hand pointing down (the end-effector x axis along -z), the end effector at (0.40, 0, 0.45) m (solved
 # once with a 6-D damped least-squares IK, rounded to 1e-4 rad)
 HOME = (-1.5463, 3.366, 1.9194, 3.1416, 1.4466, 0.0245)
@@ -178,6 +181,8 @@ def build(urdf: Urdf, source_version: str) -> ET.Element:
     xyz, rpy = urdf.origin(f"{PREFIX}joint_end_effector")
     sub(body, "site", name="ee_site", pos=vec(xyz), quat=vec(rpy_to_quat(rpy)), size="0.005",
         rgba="1 0.2 0.2 1", group="4")  # fmt: skip
+    sub(body, "site", name="grasp_site", pos=vec([xyz[0], xyz[1], xyz[2] - GRASP_DEPTH]),
+        quat=vec(rpy_to_quat(rpy)), size="0.005", rgba="0.2 1 0.2 1", group="4")  # fmt: skip
     for finger in (1, 2):
         joint = f"{PREFIX}joint_finger_{finger}"
         link = f"{PREFIX}link_finger_{finger}"
@@ -194,6 +199,8 @@ def build(urdf: Urdf, source_version: str) -> ET.Element:
                        gravcomp="1")  # fmt: skip
         sub(tip_body, "inertial", **urdf.inertial(tip))
         capsule(tip_body, [0.044, 0.0, 0.0], FINGER_RADIUS * 0.9)
+        sub(tip_body, "site", name=f"{PREFIX}finger_tip_{finger}", pos=vec([0.044, 0.0, 0.0]), size="0.004",
+            group="4")  # fmt: skip
 
     tendon = sub(sub(mujoco, "tendon"), "fixed", name="gripper_split")
     for finger in (1, 2):  # length = minus the mean finger angle: high (0) is open, low is closed

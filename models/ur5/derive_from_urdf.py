@@ -34,6 +34,17 @@ DAMPER_KV = [300.0, 300.0, 300.0, 60.0, 60.0, 60.0]
 # home: the usual UR "elbow up, tool down" posture: tool0's z axis along -z, ee_site at
 # (0.487, 0.109, 0.432) m
 HOME = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
+# ours: a parallel-jaw gripper on tool0 (the UR5 ships without one), in tool0's frame (z: approach), m.
+# Palm: a box from tool0 to 2 * PALM_HALF[2]; two pads slide along +-y, each joint's position being its pad's
+# inner face's distance from the centre plane (0 closed, FINGER_OPEN open, as the Panda's fingers).
+PALM_HALF = (0.03, 0.06, 0.02)  # half-extents; the palm spans z in [0, 2 * PALM_HALF[2]]
+PAD_HALF = (0.012, 0.008, 0.04)  # half-extents of a pad: 2.4 cm wide, 1.6 cm thick, 8 cm long
+PAD_START = 0.04  # z where the pads begin (the palm's face)
+FINGER_OPEN = 0.045  # m per pad: a 9 cm gap when open
+GRASP_DEPTH = 0.09  # z of grasp_site: 5 cm into the pads (an object's top 3 cm above it clears the palm)
+FINGER_MASS = 0.05
+PALM_MASS = 0.4
+GRIPPER_KP, GRIPPER_KV, GRIPPER_FORCE = 1000.0, 30.0, 70.0  # N/m, N s/m, N (the Panda's)
 
 
 def fmt(value: float) -> str:
@@ -130,6 +141,12 @@ def build(urdf: Path, version: str) -> ET.Element:
     xyz, rpy = origin("wrist_3_link-tool0_fixed_joint")
     sub(body, "site", name="ee_site", pos=vec(xyz), quat=vec(rpy_to_quat(rpy)), size="0.005",
         rgba="1 0.2 0.2 1", group="4")  # fmt: skip
+    add_gripper(body, xyz, rpy_to_quat(rpy))
+    tendon = sub(sub(mujoco, "tendon"), "fixed", name="gripper_split")
+    for finger in (1, 2):  # length = the mean pad position: 0 closed, FINGER_OPEN open
+        sub(tendon, "joint", joint=f"gripper_finger_joint{finger}", coef="0.5")
+    sub(sub(mujoco, "equality"), "joint", joint1="gripper_finger_joint1", joint2="gripper_finger_joint2",
+        solimp="0.95 0.99 0.001", solref="0.005 1")  # fmt: skip
     actuator = sub(mujoco, "actuator")
     for k, joint in enumerate(JOINTS):
         limit = {key: float(v) for key, v in joints[joint].find("limit").attrib.items()}
@@ -139,8 +156,35 @@ def build(urdf: Path, version: str) -> ET.Element:
             actrange=vec([limit["lower"], limit["upper"]]))  # fmt: skip
     for k, joint in enumerate(JOINTS):
         sub(actuator, "velocity", name=f"{joint}_damper", joint=joint, kv=fmt(DAMPER_KV[k]))
-    sub(sub(mujoco, "keyframe"), "key", name="home", qpos=vec(HOME), ctrl=vec([0.0] * 12), act=vec(HOME))
+    sub(actuator, "position", name="gripper", tendon="gripper_split", kp=fmt(GRIPPER_KP), kv=fmt(GRIPPER_KV),
+        ctrlrange=vec([0.0, FINGER_OPEN]), forcerange=vec([-GRIPPER_FORCE, GRIPPER_FORCE]))  # fmt: skip
+    sub(sub(mujoco, "keyframe"), "key", name="home", qpos=vec([*HOME, FINGER_OPEN, FINGER_OPEN]),
+        ctrl=vec([0.0] * 12 + [FINGER_OPEN]), act=vec(HOME))  # fmt: skip
     return mujoco
+
+
+def box_inertia(mass: float, half: tuple[float, float, float]) -> str:
+    x, y, z = (2.0 * h for h in half)
+    return vec([mass * (y * y + z * z) / 12, mass * (x * x + z * z) / 12, mass * (x * x + y * y) / 12, 0, 0, 0])
+
+
+def add_gripper(wrist: ET.Element, tool_xyz: list[float], tool_quat: np.ndarray) -> None:
+    """The parallel-jaw gripper (ours) on tool0: palm, two sliding pads, ``grasp_site`` between the pads."""
+    gripper = sub(wrist, "body", name="gripper_palm", pos=vec(tool_xyz), quat=vec(tool_quat), gravcomp="1")
+    sub(gripper, "inertial", pos=vec([0, 0, PALM_HALF[2]]), mass=fmt(PALM_MASS),
+        fullinertia=box_inertia(PALM_MASS, PALM_HALF))  # fmt: skip
+    palm = sub(gripper, "geom", type="box", pos=vec([0, 0, PALM_HALF[2]]), size=vec(PALM_HALF))
+    palm.set("class", "collision")
+    sub(gripper, "site", name="grasp_site", pos=vec([0, 0, GRASP_DEPTH]), size="0.005", rgba="0.2 1 0.2 1",
+        group="4")  # fmt: skip
+    for finger, side in ((1, 1.0), (2, -1.0)):
+        pad = sub(gripper, "body", name=f"gripper_finger{finger}", pos=vec([0, 0, PAD_START]), gravcomp="1")
+        centre = [0.0, side * PAD_HALF[1], PAD_HALF[2]]
+        sub(pad, "inertial", pos=vec(centre), mass=fmt(FINGER_MASS), fullinertia=box_inertia(FINGER_MASS, PAD_HALF))
+        sub(pad, "joint", name=f"gripper_finger_joint{finger}", type="slide", axis=vec([0, side, 0]),
+            range=vec([0.0, FINGER_OPEN]), armature="0.01", damping="5")  # fmt: skip
+        geom = sub(pad, "geom", type="box", pos=vec(centre), size=vec(PAD_HALF))
+        geom.set("class", "collision")
 
 
 def render(mujoco: ET.Element) -> str:

@@ -56,6 +56,21 @@
                   <joint name="wrist_3_joint" axis="0 1 0" range="-6.28318530718 6.28318530718" actuatorfrcrange="-28 28" />
                   <geom mesh="wrist3" class="collision" />
                   <site name="ee_site" pos="0 0.0823 0" quat="0.7071067811882787 -0.7071067811848163 0 0" size="0.005" rgba="1 0.2 0.2 1" group="4" />
+                  <body name="gripper_palm" pos="0 0.0823 0" quat="0.7071067811882787 -0.7071067811848163 0 0" gravcomp="1">
+                    <inertial pos="0 0 0.02" mass="0.4" fullinertia="0.0005333333333333334 0.0001733333333333333 0.0006 0 0 0" />
+                    <geom type="box" pos="0 0 0.02" size="0.03 0.06 0.02" class="collision" />
+                    <site name="grasp_site" pos="0 0 0.09" size="0.005" rgba="0.2 1 0.2 1" group="4" />
+                    <body name="gripper_finger1" pos="0 0 0.04" gravcomp="1">
+                      <inertial pos="0 0.008 0.04" mass="0.05" fullinertia="2.7733333333333338e-05 2.9066666666666667e-05 3.4666666666666672e-06 0 0 0" />
+                      <joint name="gripper_finger_joint1" type="slide" axis="0 1 0" range="0 0.045" armature="0.01" damping="5" />
+                      <geom type="box" pos="0 0.008 0.04" size="0.012 0.008 0.04" class="collision" />
+                    </body>
+                    <body name="gripper_finger2" pos="0 0 0.04" gravcomp="1">
+                      <inertial pos="0 -0.008 0.04" mass="0.05" fullinertia="2.7733333333333338e-05 2.9066666666666667e-05 3.4666666666666672e-06 0 0 0" />
+                      <joint name="gripper_finger_joint2" type="slide" axis="0 -1 0" range="0 0.045" armature="0.01" damping="5" />
+                      <geom type="box" pos="0 -0.008 0.04" size="0.012 0.008 0.04" class="collision" />
+                    </body>
+                  </body>
                 </body>
               </body>
             </body>
@@ -64,6 +79,15 @@
       </body>
     </body>
   </worldbody>
+  <tendon>
+    <fixed name="gripper_split">
+      <joint joint="gripper_finger_joint1" coef="0.5" />
+      <joint joint="gripper_finger_joint2" coef="0.5" />
+    </fixed>
+  </tendon>
+  <equality>
+    <joint joint1="gripper_finger_joint1" joint2="gripper_finger_joint2" solimp="0.95 0.99 0.001" solref="0.005 1" />
+  </equality>
   <actuator>
     <general name="shoulder_pan_joint_servo" joint="shoulder_pan_joint" dyntype="integrator" gaintype="fixed" biastype="affine" gainprm="4000" biasprm="0 -4000 0" actearly="true" ctrlrange="-3.15 3.15" actrange="-6.28318530718 6.28318530718" />
     <general name="shoulder_lift_joint_servo" joint="shoulder_lift_joint" dyntype="integrator" gaintype="fixed" biastype="affine" gainprm="4000" biasprm="0 -4000 0" actearly="true" ctrlrange="-3.15 3.15" actrange="-6.28318530718 6.28318530718" />
@@ -77,8 +101,9 @@
     <velocity name="wrist_1_joint_damper" joint="wrist_1_joint" kv="60" />
     <velocity name="wrist_2_joint_damper" joint="wrist_2_joint" kv="60" />
     <velocity name="wrist_3_joint_damper" joint="wrist_3_joint" kv="60" />
+    <position name="gripper" tendon="gripper_split" kp="1000" kv="30" ctrlrange="0 0.045" forcerange="-70 70" />
   </actuator>
   <keyframe>
-    <key name="home" qpos="0 -1.5708 1.5708 -1.5708 -1.5708 0" ctrl="0 0 0 0 0 0 0 0 0 0 0 0" act="0 -1.5708 1.5708 -1.5708 -1.5708 0" />
+    <key name="home" qpos="0 -1.5708 1.5708 -1.5708 -1.5708 0 0.045 0.045" ctrl="0 0 0 0 0 0 0 0 0 0 0 0 0.045" act="0 -1.5708 1.5708 -1.5708 -1.5708 0" />
   </keyframe>
 </mujoco>

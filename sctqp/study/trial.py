@@ -33,10 +33,8 @@ from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.control.settings import CapSettings, CylinderRowSettings
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.errors import InvalidParameterError
-from sctqp.robot import RobotModel
-from sctqp.robot.ik import solve_position_ik
+from sctqp.sim.arms import arm_spec
 from sctqp.sim.scenarios import PICK_SKILLS, build_pick_states, load_pick_demonstrations, pick_skills
-from sctqp.sim.scene import MujocoArm
 from sctqp.skill import Skill
 from sctqp.study.tasks import (
     BOTTLE_HEIGHT,
@@ -52,7 +50,6 @@ from sctqp.study.tasks import (
     place_bottle,
     place_box,
     sample_task,
-    scene_path,
 )
 from sctqp.study.view import PersonView, UserOutput
 from sctqp.template import SharedControlTemplate, anchor_skill
@@ -152,11 +149,6 @@ def _anchored_skills(skill_seed: int, base: tuple[float, float, float]) -> dict[
     }
 
 
-@functools.lru_cache(maxsize=1)
-def _robot() -> RobotModel:
-    return RobotModel.panda()
-
-
 def _reference_command(controller: SharedController, position: np.ndarray) -> np.ndarray:
     """The autonomous reference: a unit-bounded command towards the active tube's directrix point
     REFERENCE_LOOKAHEAD m (arc length) ahead of the end effector's section."""
@@ -186,6 +178,7 @@ def run_trial(
     control_rate: float = 100.0,
     skill_seed: int = 0,
     stop_on_success: bool = True,
+    arm: str = "panda",
 ) -> TrialResult:
     """Run one trial and measure it.
 
@@ -201,6 +194,7 @@ def run_trial(
         control_rate: Hz, a divisor of the 1 kHz physics rate. skill_seed: seeds the skills' learning.
         stop_on_success: end the trial at success (else it runs to max_time; time_s stays the completion
             time). A trial always ends when the box is touched or the bottle has fallen (tilt > 60 degrees).
+        arm: the bundled arm, "panda", "jaco2" or "ur5" (:mod:`sctqp.sim.arms`), started hand down.
 
     Raises:
         InvalidParameterError: an unknown task, condition or interface, a user that is not callable, a time
@@ -227,6 +221,7 @@ def run_trial(
         raise InvalidParameterError(
             f"control_rate must divide the 1000 Hz physics rate (e.g. 100, 200, 500), got {control_rate!r}"
         )
+    spec = arm_spec(arm)
     rng = np.random.default_rng(seed)
     nominal = tuple(float(v) for v in BOTTLE_NOMINAL_BASE)
     box_path = _anchored_skills(skill_seed, nominal)["approach"].cylinder.centers if task == "T3" else None
@@ -239,12 +234,12 @@ def run_trial(
         name: Skill(skill.kmp.copy(), n_sections=skill.n_sections, confidence=skill.confidence, name=name)
         for name, skill in anchored.items()
     }
-    robot = _robot()
-    arm = MujocoArm(scene_path(task == "T3"), robot)
+    robot = spec.robot()
+    arm = spec.make_arm(robot, with_box=task == "T3")
     dt = 1.0 / control_rate
     substeps = round(dt / arm.timestep)
     start = skills["approach"].kmp.predict_mean([0.02])[0]
-    q_start = solve_position_ik(robot, start, robot.q_home)
+    q_start = spec.start_configuration(robot, start)
     arm.reset(q_start)
     place_bottle(arm, setup.bottle_base)
     if setup.box is not None:
@@ -268,7 +263,6 @@ def run_trial(
     arm_geoms = model.body_rootid[model.geom_bodyid] == arm_root
     bottle_geom = model.geom("bottle").id
     box_geom = model.geom("box").id if setup.box is not None else -1
-    finger_joints = [model.joint(n).qposadr[0] for n in ("panda_finger_joint1", "panda_finger_joint2")]
     sizes = {"bottle": np.array([2 * BOTTLE_RADIUS, 2 * BOTTLE_RADIUS, BOTTLE_HEIGHT])}
     if setup.box is not None:
         sizes["box"] = 2.0 * np.asarray(BOX_HALF_SIZE)
@@ -302,7 +296,7 @@ def run_trial(
         view = PersonView(
             time=t,
             ee_position=position,
-            gripper_opening=float(data.qpos[finger_joints[0]] + data.qpos[finger_joints[1]]),
+            gripper_opening=spec.finger_gap(arm),
             objects=objects,
             object_sizes=sizes,
             state=None if template is None else template.active.name,
