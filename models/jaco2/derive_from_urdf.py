@@ -34,7 +34,10 @@ FINGER_RANGE = (0.0, 1.3)  # rad: 0 open, 1.3 closed (the URDF's finger limit is
 FINGER_RADIUS = 0.01
 # grasp_site: the point held between the finger tips on a 7 cm bottle, GRASP_DEPTH m beyond the end effector
 # along the hand's axis (link 6's -z), with the end effector's orientation
-GRASP_DEPTH = 0.02
+GRASP_DEPTH = 0.01
+# the finger tip segments bent inward about the finger axis (rad; the URDF's tips continue straight): the
+# closing fingers then hold a 7 cm bottle along the tips instead of pinching its rim
+TIP_BEND = 0.3
 # home: hand pointing down (the end-effector x axis along -z), the end effector at (0.40, 0, 0.45) m (solved
 # once with a 6-D damped least-squares IK, rounded to 1e-4 rad)
 HOME = (-1.5463, 3.366, 1.9194, 3.1416, 1.4466, 0.0245)
@@ -62,6 +65,13 @@ def rpy_to_quat(rpy: list[float]) -> np.ndarray:
 def matrix_to_quat(rotation: np.ndarray) -> np.ndarray:
     quaternion = pin.Quaternion(rotation)
     return np.array([quaternion.w, quaternion.x, quaternion.y, quaternion.z])
+
+
+def bent(quat: np.ndarray) -> np.ndarray:
+    """``quat`` (w, x, y, z) followed by the rotation TIP_BEND about the local z axis (the finger axis)."""
+    bend = pin.Quaternion(np.cos(TIP_BEND / 2), 0.0, 0.0, np.sin(TIP_BEND / 2))
+    rotated = pin.Quaternion(quat[0], quat[1], quat[2], quat[3]) * bend
+    return np.array([rotated.w, rotated.x, rotated.y, rotated.z])
 
 
 def floats(text: str | None, default: str = "0 0 0") -> list[float]:
@@ -195,7 +205,7 @@ def build(urdf: Urdf, source_version: str) -> ET.Element:
         tip_xyz, tip_rpy = urdf.origin(tip_joint)
         capsule(finger_body, tip_xyz, FINGER_RADIUS)
         tip = f"{PREFIX}link_finger_tip_{finger}"
-        tip_body = sub(finger_body, "body", name=tip, pos=vec(tip_xyz), quat=vec(rpy_to_quat(tip_rpy)),
+        tip_body = sub(finger_body, "body", name=tip, pos=vec(tip_xyz), quat=vec(bent(rpy_to_quat(tip_rpy))),
                        gravcomp="1")  # fmt: skip
         sub(tip_body, "inertial", **urdf.inertial(tip))
         capsule(tip_body, [0.044, 0.0, 0.0], FINGER_RADIUS * 0.9)

@@ -50,12 +50,12 @@
                   <joint name="j2s6s200_joint_6" axis="0 0 1" actuatorfrcrange="-20 20" />
                   <geom class="collision" type="capsule" fromto="0 0 0 0 0 -0.09" size="0.04" />
                   <site name="ee_site" pos="0 0 -0.16" quat="-7.312301077203115e-14 0.7071067811882787 -7.31230107716731e-14 -0.7071067811848163" size="0.005" rgba="1 0.2 0.2 1" group="4" />
-                  <site name="grasp_site" pos="0 0 -0.18" quat="-7.312301077203115e-14 0.7071067811882787 -7.31230107716731e-14 -0.7071067811848163" size="0.005" rgba="0.2 1 0.2 1" group="4" />
+                  <site name="grasp_site" pos="0 0 -0.17" quat="-7.312301077203115e-14 0.7071067811882787 -7.31230107716731e-14 -0.7071067811848163" size="0.005" rgba="0.2 1 0.2 1" group="4" />
                   <body name="j2s6s200_link_finger_1" pos="-0.0025 0.03095 -0.11482" quat="-0.3144045503156031 0.6333638596737597 0.3144045504455105 -0.6333638596092755" gravcomp="1">
                     <inertial pos="0.022 0 0" mass="0.01" fullinertia="7.8999684e-07 7.8999684e-07 8e-08 0 0 0" />
                     <joint name="j2s6s200_joint_finger_1" axis="0 0 1" class="finger" />
                     <geom class="collision" type="capsule" fromto="0 0 0 0.044 -0.003 0" size="0.01" />
-                    <body name="j2s6s200_link_finger_tip_1" pos="0.044 -0.003 0" quat="1 0 0 0" gravcomp="1">
+                    <body name="j2s6s200_link_finger_tip_1" pos="0.044 -0.003 0" quat="0.9887710779360422 0 0 0.14943813247359922" gravcomp="1">
                       <inertial pos="0.022 0 0" mass="0.01" fullinertia="7.8999684e-07 7.8999684e-07 8e-08 0 0 0" />
                       <geom class="collision" type="capsule" fromto="0 0 0 0.044 0 0" size="0.009000000000000001" />
                       <site name="j2s6s200_finger_tip_1" pos="0.044 0 0" size="0.004" group="4" />
@@ -65,7 +65,7 @@
                     <inertial pos="0.022 0 0" mass="0.01" fullinertia="7.8999684e-07 7.8999684e-07 8e-08 0 0 0" />
                     <joint name="j2s6s200_joint_finger_2" axis="0 0 1" class="finger" />
                     <geom class="collision" type="capsule" fromto="0 0 0 0.044 -0.003 0" size="0.01" />
-                    <body name="j2s6s200_link_finger_tip_2" pos="0.044 -0.003 0" quat="1 0 0 0" gravcomp="1">
+                    <body name="j2s6s200_link_finger_tip_2" pos="0.044 -0.003 0" quat="0.9887710779360422 0 0 0.14943813247359922" gravcomp="1">
                       <inertial pos="0.022 0 0" mass="0.01" fullinertia="7.8999684e-07 7.8999684e-07 8e-08 0 0 0" />
                       <geom class="collision" type="capsule" fromto="0 0 0 0.044 0 0" size="0.009000000000000001" />
                       <site name="j2s6s200_finger_tip_2" pos="0.044 0 0" size="0.004" group="4" />
