@@ -13,9 +13,7 @@ from __future__ import annotations
 import math
 import os
 import weakref
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numba
 import numpy as np
@@ -26,81 +24,12 @@ import mujoco
 from sctqp.errors import InvalidParameterError, ModelLoadError, SimulationError
 from sctqp.robot.model import RobotModel
 from sctqp.robot.resources import find_model_file
+from sctqp.sim.scene_parts import GeomKind, MujocoGripper, SceneGeom, close_renderers, environment_geoms
+
+__all__ = ["GeomKind", "MujocoArm", "MujocoGripper", "SceneGeom"]
 
 # rows of MujocoArm._drive_table
 _COMMAND_MIN, _COMMAND_MAX, _RANGE_MIN, _RANGE_MAX, _FEEDFORWARD, _COMMAND, _EFFECTIVE = range(7)
-
-GeomKind = Literal["box", "sphere", "cylinder", "capsule", "ellipsoid"]
-_GEOM_KINDS: dict[int, GeomKind] = {
-    int(mujoco.mjtGeom.mjGEOM_BOX): "box",
-    int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
-    int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
-    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
-    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
-}
-
-
-@dataclass(frozen=True)
-class SceneGeom:
-    """One environment geom of a scene, for drawing it elsewhere (e.g. ``SkillScene.add_environment``).
-
-    kind: MuJoCo geom type; size: MuJoCo's geom size (m): half-extents (box, ellipsoid), radius (sphere),
-    radius and half-length along the local z axis (cylinder, capsule); pose: (4, 4) world transform;
-    rgba: colour and opacity in [0, 1].
-    """
-
-    name: str
-    kind: GeomKind
-    size: tuple[float, float, float]
-    pose: np.ndarray
-    rgba: tuple[float, float, float, float]
-
-
-class MujocoGripper:
-    """A gripper driven by one MuJoCo position actuator whose control is the finger opening.
-
-    The opening range (m per finger) is the actuator's ctrlrange: its low end is closed, its high end open
-    (0 and 0.04 m for the bundled Panda).
-    """
-
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, actuator_id: int) -> None:
-        self._data = data
-        self._actuator_id = int(actuator_id)
-        self.name = model.actuator(actuator_id).name
-        if not bool(model.actuator_ctrllimited[actuator_id]):
-            raise ModelLoadError(
-                f"gripper actuator {self.name!r} needs a ctrlrange (its closed and open finger openings)"
-            )
-        low, high = (float(v) for v in model.actuator_ctrlrange[actuator_id])
-        self.closed_opening = low
-        self.open_opening = high
-
-    def open(self) -> None:
-        """Command the fully open opening (the ctrlrange's high end)."""
-        self._data.ctrl[self._actuator_id] = self.open_opening
-
-    def close(self) -> None:
-        """Command the closed opening (the ctrlrange's low end)."""
-        self._data.ctrl[self._actuator_id] = self.closed_opening
-
-    def set_opening(self, opening: float) -> None:
-        """Command a finger opening in m per finger, clipped to [closed_opening, open_opening].
-
-        Raises:
-            InvalidParameterError: opening not a finite number.
-        """
-        try:
-            value = float(opening)
-        except (TypeError, ValueError):
-            value = math.nan
-        if isinstance(opening, bool) or not math.isfinite(value):
-            raise InvalidParameterError(f"gripper opening must be a finite number in m, got {opening!r}")
-        self._data.ctrl[self._actuator_id] = min(max(value, self.closed_opening), self.open_opening)
-
-    @property
-    def target(self) -> float:
-        """The commanded opening, m per finger."""
-        return float(self._data.ctrl[self._actuator_id])
 
 
 class MujocoArm:
@@ -207,7 +136,7 @@ class MujocoArm:
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         # closes the renderers when the arm is collected or, at the latest, at interpreter exit (before the
         # modules are torn down: a __del__ running then fails and prints "Exception ignored in")
-        self._finalizer = weakref.finalize(self, _close_renderers, self._renderers)
+        self._finalizer = weakref.finalize(self, close_renderers, self._renderers)
         self.reset()
 
     @classmethod
@@ -229,9 +158,9 @@ class MujocoArm:
 
     @classmethod
     def ur5(cls, robot: RobotModel | None = None) -> MujocoArm:
-        """models/ur5/scene.xml (the Panda's table and bottle, no gripper) with ``RobotModel.ur5()``."""
-        robot = robot if robot is not None else RobotModel.ur5()
-        return cls(find_model_file("ur5/scene.xml"), robot, gripper_actuator=None)
+        """models/ur5/scene.xml (the Panda's table and bottle, our parallel-jaw gripper) with
+        ``RobotModel.ur5()`` or ``robot``."""
+        return cls(find_model_file("ur5/scene.xml"), robot if robot is not None else RobotModel.ur5())
 
     def _map_actuators(self, joint_ids: list[int]) -> None:
         """Find each joint's servo (integrator) and damper (velocity) actuators and the feed-forward gains."""
@@ -480,28 +409,10 @@ class MujocoArm:
         self._kinematics_stale = True
 
     def environment_geoms(self) -> list[SceneGeom]:
-        """The geoms not carried by the arm (table, objects...) at their current poses.
-
-        The arm is every body under the root bodies of the controlled joints. Planes, meshes and height
-        fields are left out (a plane is infinite; meshes are not needed for the bundled scene).
-        """
-        model, data = self.model, self.data
-        mujoco.mj_kinematics(model, data)  # also after direct edits of data.qpos
+        """The geoms not carried by the arm (table, objects...) at their current poses (see
+        :func:`~sctqp.sim.scene_parts.environment_geoms`)."""
+        geoms = environment_geoms(self.model, self.data, self.joint_names)
         self._kinematics_stale = False
-        robot_roots = {int(model.body_rootid[model.jnt_bodyid[model.joint(n).id]]) for n in self.joint_names}
-        geoms = []
-        for g in range(model.ngeom):
-            kind = _GEOM_KINDS.get(int(model.geom_type[g]))
-            if kind is None or int(model.body_rootid[model.geom_bodyid[g]]) in robot_roots:
-                continue
-            pose = np.eye(4)
-            pose[:3, :3] = data.geom_xmat[g].reshape(3, 3)
-            pose[:3, 3] = data.geom_xpos[g]
-            material = int(model.geom_matid[g])
-            rgba = model.mat_rgba[material] if material >= 0 else model.geom_rgba[g]
-            name = model.geom(g).name or f"geom{g}"
-            size = tuple(float(v) for v in model.geom_size[g])
-            geoms.append(SceneGeom(name, kind, size, pose, tuple(float(v) for v in rgba)))
         return geoms
 
     # ---------------------------------------------------------------- health
@@ -546,14 +457,7 @@ class MujocoArm:
 
     def close(self) -> None:
         """Release the offscreen renderers (rendering again creates new ones)."""
-        _close_renderers(self._renderers)
-
-
-def _close_renderers(renderers: dict[tuple[int, int], mujoco.Renderer]) -> None:
-    """Close and forget every renderer in ``renderers`` (the finalizer: it holds no reference to the arm)."""
-    while renderers:
-        _, renderer = renderers.popitem()
-        renderer.close()
+        close_renderers(self._renderers)
 
 
 @numba.njit(cache=True)
