@@ -20,18 +20,11 @@ from sctqp.errors import InvalidParameterError, ModelLoadError
 from sctqp.robot import JACO2_ARM_JOINTS, UR5_ARM_JOINTS, RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim import MujocoArm
-from sctqp.sim import users as scripted
+from sctqp.sim.arms import ADVERSARIAL_USERS
 from sctqp.sim.loop import ClosedLoop, Observation
 
 LEVEL_TOLERANCE = 1.02
-ADVERSARIAL = {
-    "random": lambda: scripted.RandomUser(np.random.default_rng(1), hold_time=0.25),
-    "outward_push": lambda: scripted.OutwardPushUser(forward=0.3),
-    "oscillating": lambda: scripted.OscillatingUser(
-        axis=(0.0, 1.0, 1.0), frequency=3.0, offset=(0.3, 0.0, 0.0)
-    ),
-    "stuck": lambda: scripted.StuckUser((1.0, -1.0, 1.0)),
-}
+ADVERSARIAL = ADVERSARIAL_USERS  # shared with benchmarks/arms.py
 
 
 @pytest.fixture(scope="module")

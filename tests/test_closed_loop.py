@@ -25,6 +25,7 @@ from sctqp.errors import InvalidParameterError
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim import MujocoArm
 from sctqp.sim import users as scripted
+from sctqp.sim.arms import ADVERSARIAL_USERS
 from sctqp.sim.loop import ClosedLoop, Observation
 
 LEVEL_TOLERANCE = 1.02
@@ -59,14 +60,7 @@ def _assert_safe(rollout, arm, cylinder, controller) -> None:
     assert "QP_FAILED" not in counts and "INVALID_STATE" not in counts
 
 
-ADVERSARIAL = {
-    "random": lambda: scripted.RandomUser(np.random.default_rng(1), hold_time=0.25),
-    "outward_push": lambda: scripted.OutwardPushUser(forward=0.3),
-    "oscillating": lambda: scripted.OscillatingUser(
-        axis=(0.0, 1.0, 1.0), frequency=3.0, offset=(0.3, 0.0, 0.0)
-    ),
-    "stuck": lambda: scripted.StuckUser((1.0, -1.0, 1.0)),
-}
+ADVERSARIAL = ADVERSARIAL_USERS  # shared with benchmarks/arms.py
 
 
 @pytest.mark.slow
