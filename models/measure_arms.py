@@ -3,6 +3,7 @@
 Usage: ``MUJOCO_GL=egl python models/measure_arms.py [--duration 5]``. For each arm (Panda, JACO2, and the UR5
 when models/ur5 exists) and each user: the tick's wall time (SharedController.step, median and p99), the worst
 level of MuJoCo's end-effector site in the bundled learned cylinder, and the largest joint-limit excess.
+benchmarks/arms.py gives the same figures per arm (all users pooled) and the pick's.
 """
 
 from __future__ import annotations
@@ -19,17 +20,10 @@ from sctqp.learning import KMP
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim import MujocoArm
-from sctqp.sim import users as scripted
+from sctqp.sim.arms import ADVERSARIAL_USERS
 from sctqp.sim.loop import ClosedLoop
 
-USERS = {
-    "random": lambda: scripted.RandomUser(np.random.default_rng(1), hold_time=0.25),
-    "outward_push": lambda: scripted.OutwardPushUser(forward=0.3),
-    "oscillating": lambda: scripted.OscillatingUser(
-        axis=(0.0, 1.0, 1.0), frequency=3.0, offset=(0.3, 0.0, 0.0)
-    ),
-    "stuck": lambda: scripted.StuckUser((1.0, -1.0, 1.0)),
-}
+USERS = ADVERSARIAL_USERS
 
 
 class TimedController(SharedController):
