@@ -11,8 +11,8 @@ active state's tube itself:
   a transition hands the hand over where the previous tube left it, outside the next tube's narrow start
   (measured: level up to 1.16, or behind its start cap) and the controller brings it inside within
   ENTRY_TIME s (measured: at most 67 ms);
-- the bounded joints inside their position limits; every joint speed within its limit plus
-  VELOCITY_TOLERANCE (the servo's overshoot of a command clipped to the limit).
+- the bounded joints inside their position limits; every joint's MuJoCo speed within its limit (measured:
+  at most 86 % of it, the JACO2's).
 
 Per trial: the bottle lifted >= 10 cm and tilted < 20 degrees (the study's success test), no contact onset
 between the arm and the table, no MuJoCo warning.
@@ -36,7 +36,6 @@ from sctqp.template import anchor_skill
 
 LEVEL_TOLERANCE = 1.02
 ENTRY_TIME = 0.1  # s
-VELOCITY_TOLERANCE = 0.05  # rad/s
 CONTROL_RATE = 1000.0
 #: (severity, seed): the unimpaired user is deterministic, so one seed of it.
 USERS = (("none", 0), ("moderate", 0), ("moderate", 1))
@@ -121,7 +120,7 @@ def test_pick_on_every_arm_with_simulated_users(arm_name: str, arm_box) -> None:
         q, qd = np.array(recorder.q), np.array(recorder.qd)
         assert np.all(q[:, bounded] >= robot.q_min[bounded]), label
         assert np.all(q[:, bounded] <= robot.q_max[bounded]), label
-        assert np.all(np.abs(qd) <= robot.v_max + VELOCITY_TOLERANCE), f"{label}: {np.abs(qd).max(0)}"
+        assert np.all(np.abs(qd) <= robot.v_max), f"{label}: {np.abs(qd).max(0)}"
 
 
 def _visits(states: list[str]) -> list[tuple[str, slice]]:
