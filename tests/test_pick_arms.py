@@ -133,6 +133,19 @@ def _visits(states: list[str]) -> list[tuple[str, slice]]:
     return visits
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("arm_name", ARM_NAMES)
+def test_the_grasp_holds_the_bottle_after_the_lift(arm_name: str) -> None:
+    """The trial run on to 15 s (10 s after the lift): the bottle still up and upright in the fingers
+    (measured: tilt <= 2.1 degrees on the JACO2, whose straight-fingered grasp tilted it to 11)."""
+    user = make_user("moderate", "3-axis", np.random.default_rng(2), automatic_gripper=True)
+    result = run_trial("T1", "C2", user, 2, arm=arm_name, max_time=15.0, stop_on_success=False)
+    assert result.success and result.time_s < 8.0, result
+    assert result.lift >= 0.13, result.lift  # the user lifts 15 cm and holds
+    assert result.tilt_deg < 5.0, result.tilt_deg
+    assert result.collisions == 0
+
+
 @pytest.mark.parametrize("arm_name", ARM_NAMES)
 def test_the_grasp_frame_sits_between_the_fingers(arm_name: str) -> None:
     """pinocchio and MuJoCo agree on the grasp frame; it lies on the hand's axis between the finger tips."""
