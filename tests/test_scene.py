@@ -362,3 +362,19 @@ def test_environment_geoms_are_the_table_and_the_bottle_at_their_poses(arm: Mujo
     arm.data.qpos[address : address + 3] += [0.05, 0.0, 0.0]
     moved = {geom.name: geom for geom in arm.environment_geoms()}["bottle"]
     np.testing.assert_allclose(moved.pose[:3, 3] - bottle.pose[:3, 3], [0.05, 0.0, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("arm_name", ["jaco2", "ur5"])
+def test_environment_geoms_of_the_other_arms_leave_out_their_hands(arm_name: str) -> None:
+    """The grippers (the JACO2's fingers, the UR5's palm and pads) belong to the arm, as the box of
+    scene_box.xml belongs to the environment; the module-level function and the method agree."""
+    from sctqp.sim.scene_parts import environment_geoms
+
+    robot = getattr(RobotModel, arm_name)()
+    arm = MujocoArm(find_model_file(f"{arm_name}/scene_box.xml"), robot)
+    names = sorted(geom.name for geom in arm.environment_geoms())
+    legs = [f"table_leg_{i}" for i in range(1, 5)]
+    assert names == sorted(["bottle", "box", *legs, "table_top"])
+    again = environment_geoms(arm.model, arm.data, arm.joint_names)
+    assert [geom.name for geom in again] == [geom.name for geom in arm.environment_geoms()]
+    assert arm.gripper is not None and arm.gripper.name == "gripper"
