@@ -165,7 +165,8 @@ def build(urdf: Path, version: str) -> ET.Element:
 
 def box_inertia(mass: float, half: tuple[float, float, float]) -> str:
     x, y, z = (2.0 * h for h in half)
-    return vec([mass * (y * y + z * z) / 12, mass * (x * x + z * z) / 12, mass * (x * x + y * y) / 12, 0, 0, 0])
+    diagonal = [mass * (y * y + z * z) / 12, mass * (x * x + z * z) / 12, mass * (x * x + y * y) / 12]
+    return vec([*diagonal, 0, 0, 0])
 
 
 def add_gripper(wrist: ET.Element, tool_xyz: list[float], tool_quat: np.ndarray) -> None:
@@ -180,7 +181,8 @@ def add_gripper(wrist: ET.Element, tool_xyz: list[float], tool_quat: np.ndarray)
     for finger, side in ((1, 1.0), (2, -1.0)):
         pad = sub(gripper, "body", name=f"gripper_finger{finger}", pos=vec([0, 0, PAD_START]), gravcomp="1")
         centre = [0.0, side * PAD_HALF[1], PAD_HALF[2]]
-        sub(pad, "inertial", pos=vec(centre), mass=fmt(FINGER_MASS), fullinertia=box_inertia(FINGER_MASS, PAD_HALF))
+        sub(pad, "inertial", pos=vec(centre), mass=fmt(FINGER_MASS),
+            fullinertia=box_inertia(FINGER_MASS, PAD_HALF))  # fmt: skip
         sub(pad, "joint", name=f"gripper_finger_joint{finger}", type="slide", axis=vec([0, side, 0]),
             range=vec([0.0, FINGER_OPEN]), armature="0.01", damping="5")  # fmt: skip
         geom = sub(pad, "geom", type="box", pos=vec(centre), size=vec(PAD_HALF))
