@@ -3,6 +3,8 @@
     python benchmarks/loop_profile.py profile             # per-tick breakdown, 1 kHz control, 1 kHz physics
     python benchmarks/loop_profile.py options             # real-time factor and max level per rate option
     python benchmarks/loop_profile.py compare BASE NEW    # real-time factor of two source trees, interleaved
+    python benchmarks/loop_profile.py study [BASE] NEW    # the study's trials: real-time factor per condition
+                                                          # (BASE given: interleaved, and the rows compared)
 
 Every run is ``build_panda_setup(rng=np.random.default_rng(0))`` then ``setup.loop.run(random user, 20 s,
 q0=setup.q_start)`` unless said otherwise; the real-time factor is simulated time / wall time of ``run``.
@@ -258,10 +260,119 @@ def compare(
     return summary
 
 
+#: The study trials timed by ``study``: (task, condition, interface, severity) cells, each at STUDY_SEEDS.
+STUDY_CELLS: tuple[tuple[str, str, str, str], ...] = (
+    ("T1", "C0", "3axis", "moderate"),
+    ("T1", "C1", "3axis", "moderate"),
+    ("T1", "C2", "2axis", "severe"),
+    ("T2", "auto", "3axis", "mild"),
+    ("T3", "C3", "3axis", "moderate"),
+)
+STUDY_SEEDS = (0, 1, 2)
+
+
+def _study_rows(seeds: tuple[int, ...]) -> list[dict[str, str]]:
+    """The rows of :func:`sctqp.study.runner.run_spec` over STUDY_CELLS x ``seeds`` (after one warm-up trial
+    that fills the per-process caches, as a study worker has them after its first trial)."""
+    from sctqp.study.runner import TrialSpec, run_spec
+
+    run_spec(TrialSpec("T1", "C2", "3axis", "none", 99, max_time=2.0))
+    perception = {"T2": 0.02}
+    return [
+        run_spec(TrialSpec(task, condition, interface, severity, seed, perception.get(task, 0.0)))
+        for seed in seeds
+        for task, condition, interface, severity in STUDY_CELLS
+    ]
+
+
+def _study_worker(root: Path, seeds: tuple[int, ...]) -> list[dict[str, str]]:
+    out = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), "study-worker", str(root), "--seeds"]
+        + [str(seed) for seed in seeds],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=root,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _factor_summary(rows: list[dict[str, str]]) -> dict[str, dict[str, float]]:
+    """Per condition and over all: median, p10 and min of simulated_s / wall_s, and the simulated seconds."""
+    import numpy as np
+
+    groups: dict[str, list[tuple[float, float]]] = {}
+    for row in rows:
+        pair = (float(row["simulated_s"]), float(row["wall_s"]))
+        groups.setdefault(f"{row['task']}/{row['condition']}", []).append(pair)
+        groups.setdefault("all", []).append(pair)
+    summary = {}
+    for name, pairs in groups.items():
+        factors = [s / w for s, w in pairs]
+        summary[name] = {
+            "median": float(np.median(factors)),
+            "p10": float(np.percentile(factors, 10)),
+            "min": min(factors),
+            "n": len(factors),
+            "pooled": sum(s for s, _ in pairs) / sum(w for _, w in pairs),
+            "simulated_s": sum(s for s, _ in pairs),
+        }
+    return summary
+
+
+def _row_differences(base: list[dict[str, str]], new: list[dict[str, str]]) -> list[str]:
+    """Every metric of the rows that differs (wall_s aside): exact for the discrete ones, relative for the
+    continuous ones (reported with its size)."""
+    differences = []
+    for a, b in zip(base, new, strict=True):
+        trial = f"{a['task']}/{a['condition']}/{a['user_seed']}"
+        for column, value in a.items():
+            if column == "wall_s" or value == b[column]:
+                continue
+            try:
+                x, y = float(value), float(b[column])
+            except ValueError:
+                differences.append(f"{trial} {column}: {value} vs {b[column]}")
+                continue
+            size = abs(x - y) / max(abs(x), abs(y), 1e-12)
+            differences.append(f"{trial} {column}: {x!r} vs {y!r} ({size:.1e})")
+    return differences
+
+
+def study(trees: list[Path], rounds: int, seeds: tuple[int, ...]) -> dict[str, object]:
+    """Each tree's study trials in worker subprocesses (alternating between the trees when there are two):
+    per-condition real-time factors, and (two trees) the metrics that differ between them."""
+    names = ["base", "new"] if len(trees) == 2 else ["new"]
+    roots = dict(zip(names, trees, strict=True))
+    rows: dict[str, list[dict[str, str]]] = {name: [] for name in names}
+    first: dict[str, list[dict[str, str]]] = {}
+    for round_index in range(rounds):
+        for name in names if round_index % 2 == 0 else names[::-1]:
+            result = _study_worker(roots[name], seeds)
+            first.setdefault(name, result)
+            rows[name].extend(result)
+            print(f"round {round_index} {name}: {_factor_summary(result)['all']['median']:.1f}x", flush=True)
+    summary: dict[str, object] = {name: _factor_summary(values) for name, values in rows.items()}
+    summary["differences_between_rounds"] = {  # each later round's rows against the first round's
+        name: [
+            difference
+            for i in range(1, rounds)
+            for difference in _row_differences(
+                first[name], rows[name][i * len(first[name]) : (i + 1) * len(first[name])]
+            )
+        ]
+        for name in names
+    }
+    if len(trees) == 2:
+        summary["differences_base_new"] = _row_differences(first["base"], first["new"])
+    return summary
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["profile", "options", "compare", "worker"])
+    parser.add_argument("what", choices=["profile", "options", "compare", "worker", "study", "study-worker"])
     parser.add_argument("trees", nargs="*", type=Path, help="compare: BASE NEW roots; worker: ROOT")
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(STUDY_SEEDS), help="study: user seeds")
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated time per run, s")
     parser.add_argument("--runs", type=int, default=2, help="runs per worker (compare) or per option")
     parser.add_argument("--rounds", type=int, default=6, help="compare: workers per tree, alternating")
@@ -270,6 +381,16 @@ def main() -> None:
     if args.what == "worker":
         _import_tree(args.trees[0])
         print(json.dumps(_real_time_factors(args.seconds, args.runs, args.control_rate)))
+        return
+    if args.what == "study-worker":
+        _import_tree(args.trees[0])
+        print(json.dumps(_study_rows(tuple(args.seeds))))
+        return
+    if args.what == "study":
+        if len(args.trees) not in (1, 2):
+            parser.error("study needs NEW, or BASE and NEW tree roots")
+        result = study(args.trees, args.rounds, tuple(args.seeds))
+        print(json.dumps(result, indent=2))
         return
     if args.what == "compare":
         if len(args.trees) != 2:

@@ -21,14 +21,39 @@ from __future__ import annotations
 
 import enum
 import math
+import os
+import sys
 import time
+import types
 from dataclasses import dataclass
 
 import numba
 import numpy as np
-import proxsuite
 
 from sctqp.errors import InvalidParameterError
+
+
+def _import_proxsuite() -> types.ModuleType:
+    """proxsuite, with its portable build (no AVX kernels) unless SCTQP_PROXSUITE_SIMD=1: the AVX-2/512
+    builds' answers depend on where their buffers lie in memory (1e-16 apart, so a trial is not repeatable;
+    docs/design.md, "Throughput"). If proxsuite was imported before, its loaded build is used."""
+    if "proxsuite" in sys.modules or os.environ.get("SCTQP_PROXSUITE_SIMD") == "1":
+        import proxsuite
+
+        return proxsuite
+    stand_in = types.ModuleType("proxsuite.instructionset")
+    stand_in.has_AVX512F = stand_in.has_AVX2 = lambda: False  # type: ignore[attr-defined]
+    sys.modules["proxsuite.instructionset"] = stand_in  # proxsuite picks its build from this module
+    try:
+        import proxsuite
+    finally:
+        del sys.modules["proxsuite.instructionset"]
+    if getattr(proxsuite, "__dict__", {}).get("instructionset") is stand_in:
+        del proxsuite.__dict__["instructionset"]  # the real one loads on its next import
+    return proxsuite
+
+
+proxsuite = _import_proxsuite()
 
 
 @numba.njit(cache=True)
@@ -83,6 +108,18 @@ def _check_answer(
         for j in range(n):
             x[j] = max(min(x[j], u_box[j]), l_box[j])
     return violation
+
+
+#: Byte alignment of the problem buffer: proxsuite's AVX-512 kernels read the inputs in place, and their
+#: rounding depends on the inputs' alignment (docs/design.md, "Throughput").
+BUFFER_ALIGNMENT = 64
+
+
+def _aligned_zeros(size: int) -> np.ndarray:
+    """A zeroed float64 array (size,) whose data start at a multiple of BUFFER_ALIGNMENT bytes."""
+    raw = np.zeros(size + BUFFER_ALIGNMENT // 8)
+    skip = (-raw.ctypes.data % BUFFER_ALIGNMENT) // 8
+    return raw[skip : skip + size]
 
 
 class QPOutcome(enum.Enum):
@@ -152,7 +189,7 @@ class TickQP:
         # layout: H | g | C | I (n, n) | l | l_box | u | u_box, so that [C; I] and [l; l_box], [u; u_box]
         # are contiguous: one matmul and two subtractions check every constraint of an answer
         sizes = [n * n, n, n_in * n, n * n, n_in, n, n_in, n]
-        self._buffer = np.zeros(sum(sizes))
+        self._buffer = _aligned_zeros(sum(sizes))
         views = []
         start = 0
         for size in sizes:
