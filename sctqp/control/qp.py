@@ -110,18 +110,6 @@ def _check_answer(
     return violation
 
 
-#: Byte alignment of the problem buffer: proxsuite's AVX-512 kernels read the inputs in place, and their
-#: rounding depends on the inputs' alignment (docs/design.md, "Throughput").
-BUFFER_ALIGNMENT = 64
-
-
-def _aligned_zeros(size: int) -> np.ndarray:
-    """A zeroed float64 array (size,) whose data start at a multiple of BUFFER_ALIGNMENT bytes."""
-    raw = np.zeros(size + BUFFER_ALIGNMENT // 8)
-    skip = (-raw.ctypes.data % BUFFER_ALIGNMENT) // 8
-    return raw[skip : skip + size]
-
-
 class QPOutcome(enum.Enum):
     """Result of :meth:`TickQP.solve`."""
 
@@ -189,7 +177,7 @@ class TickQP:
         # layout: H | g | C | I (n, n) | l | l_box | u | u_box, so that [C; I] and [l; l_box], [u; u_box]
         # are contiguous: one matmul and two subtractions check every constraint of an answer
         sizes = [n * n, n, n_in * n, n * n, n_in, n, n_in, n]
-        self._buffer = _aligned_zeros(sum(sizes))
+        self._buffer = np.zeros(sum(sizes))
         views = []
         start = 0
         for size in sizes:
