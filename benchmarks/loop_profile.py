@@ -4,6 +4,7 @@
     python benchmarks/loop_profile.py options             # real-time factor and max level per rate option
     python benchmarks/loop_profile.py compare BASE NEW    # real-time factor of two source trees, interleaved
     python benchmarks/loop_profile.py study [BASE] NEW    # the study's trials: real-time factor per condition
+    python benchmarks/loop_profile.py study-profile [ROOT] --runs 5   # one study trial's per-tick breakdown
                                                           # (BASE given: interleaved, and the rows compared)
 
 Every run is ``build_panda_setup(rng=np.random.default_rng(0))`` then ``setup.loop.run(random user, 20 s,
@@ -278,11 +279,14 @@ def _study_rows(seeds: tuple[int, ...]) -> list[dict[str, str]]:
 
     run_spec(TrialSpec("T1", "C2", "3axis", "none", 99, max_time=2.0))
     perception = {"T2": 0.02}
-    return [
-        run_spec(TrialSpec(task, condition, interface, severity, seed, perception.get(task, 0.0)))
-        for seed in seeds
-        for task, condition, interface, severity in STUDY_CELLS
-    ]
+    rows = []
+    for seed in seeds:
+        for task, condition, interface, severity in STUDY_CELLS:
+            start = time.process_time()
+            row = run_spec(TrialSpec(task, condition, interface, severity, seed, perception.get(task, 0.0)))
+            row["cpu_s"] = repr(time.process_time() - start)
+            rows.append(row)
+    return rows
 
 
 def _study_worker(root: Path, seeds: tuple[int, ...]) -> list[dict[str, str]]:
@@ -297,13 +301,15 @@ def _study_worker(root: Path, seeds: tuple[int, ...]) -> list[dict[str, str]]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _factor_summary(rows: list[dict[str, str]]) -> dict[str, dict[str, float]]:
-    """Per condition and over all: median, p10 and min of simulated_s / wall_s, and the simulated seconds."""
+def _factor_summary(rows: list[dict[str, str]], clock: str = "wall_s") -> dict[str, dict[str, float]]:
+    """Per condition and over all: median, p10 and min of the trials' simulated_s / ``clock`` ("wall_s" or
+    "cpu_s", the process's CPU time: less disturbed by other processes on the machine), pooled (total
+    simulated / total clock) and the simulated seconds."""
     import numpy as np
 
     groups: dict[str, list[tuple[float, float]]] = {}
     for row in rows:
-        pair = (float(row["simulated_s"]), float(row["wall_s"]))
+        pair = (float(row["simulated_s"]), float(row[clock]))
         groups.setdefault(f"{row['task']}/{row['condition']}", []).append(pair)
         groups.setdefault("all", []).append(pair)
     summary = {}
@@ -327,7 +333,7 @@ def _row_differences(base: list[dict[str, str]], new: list[dict[str, str]]) -> l
     for a, b in zip(base, new, strict=True):
         trial = f"{a['task']}/{a['condition']}/{a['user_seed']}"
         for column, value in a.items():
-            if column == "wall_s" or value == b[column]:
+            if column in ("wall_s", "cpu_s") or value == b[column]:
                 continue
             try:
                 x, y = float(value), float(b[column])
@@ -337,6 +343,62 @@ def _row_differences(base: list[dict[str, str]], new: list[dict[str, str]]) -> l
             size = abs(x - y) / max(abs(x), abs(y), 1e-12)
             differences.append(f"{trial} {column}: {x!r} vs {y!r} ({size:.1e})")
     return differences
+
+
+def study_profile(repeats: int) -> dict[str, object]:
+    """Per-tick cost (us) of the study trial of docs/design.md "Throughput" (T1, C2, a moderate 3-axis user
+    seed 4, 20 s without stopping at success): mj_step, the controller step, the user, the rest of the trial's
+    loop; medians over ``repeats`` trials (after one warm-up), and the unwrapped real-time factor."""
+    import mujoco
+    import numpy as np
+
+    import sctqp.sim.scene as scene
+    from sctqp.control.controller import SharedController
+    from sctqp.study.trial import run_trial
+    from sctqp.study.users import make_user
+
+    def trial(wrap: Callable[[Callable], Callable] | None = None) -> tuple[float, float, int]:
+        user = make_user("moderate", "3-axis", np.random.default_rng(4), automatic_gripper=True)
+        start = time.perf_counter()
+        result = run_trial("T1", "C2", wrap(user) if wrap else user, 4, stop_on_success=False, max_time=20.0)
+        return result.simulated_s, time.perf_counter() - start, round(result.simulated_s * 100)
+
+    trial()
+    factors, cpu_factors = [], []
+    for _ in range(repeats):
+        simulated, wall, cpu, _ = trial()
+        factors.append(simulated / wall)
+        cpu_factors.append(simulated / cpu)
+    rows: dict[str, list[float]] = {}
+    raw_step, raw_controller_step = mujoco.mj_step, SharedController.step
+    for _ in range(repeats):
+        totals = dict.fromkeys(("mj_step", "controller step", "user"), 0)
+
+        class _TimedMujoco:
+            def __getattr__(self, name: str) -> object:
+                return getattr(mujoco, name)
+
+            mj_step = staticmethod(_timed(raw_step, totals, "mj_step"))
+
+        scene.mujoco = _TimedMujoco()  # type: ignore[assignment]
+        SharedController.step = _timed(raw_controller_step, totals, "controller step")  # type: ignore[method-assign]
+        try:
+            _, wall, _, ticks = trial(lambda user: _timed(user, totals, "user"))
+        finally:
+            scene.mujoco = mujoco
+            SharedController.step = raw_controller_step  # type: ignore[method-assign]
+        per_tick = {key: value / ticks / 1e3 for key, value in totals.items()}
+        per_tick["rest (trial loop, setup, wrappers)"] = wall / ticks * 1e6 - sum(per_tick.values())
+        for key, value in per_tick.items():
+            rows.setdefault(key, []).append(value)
+    return {
+        "real_time_factor (unwrapped)": {"median": float(np.median(factors)), "all": factors},
+        "real_time_factor on CPU time (unwrapped)": {
+            "median": float(np.median(cpu_factors)),
+            "all": cpu_factors,
+        },
+        "median_per_tick_us": {key: float(np.median(values)) for key, values in rows.items()},
+    }
 
 
 def study(trees: list[Path], rounds: int, seeds: tuple[int, ...]) -> dict[str, object]:
@@ -351,8 +413,13 @@ def study(trees: list[Path], rounds: int, seeds: tuple[int, ...]) -> dict[str, o
             result = _study_worker(roots[name], seeds)
             first.setdefault(name, result)
             rows[name].extend(result)
-            print(f"round {round_index} {name}: {_factor_summary(result)['all']['median']:.1f}x", flush=True)
-    summary: dict[str, object] = {name: _factor_summary(values) for name, values in rows.items()}
+            factors = [_factor_summary(result, clock)["all"]["median"] for clock in ("wall_s", "cpu_s")]
+            print(f"round {round_index} {name}: {factors[0]:.1f}x wall, {factors[1]:.1f}x CPU", flush=True)
+    summary: dict[str, object] = {
+        f"{name} ({clock})": _factor_summary(values, clock)
+        for name, values in rows.items()
+        for clock in ("wall_s", "cpu_s")
+    }
     summary["differences_between_rounds"] = {  # each later round's rows against the first round's
         name: [
             difference
@@ -370,7 +437,9 @@ def study(trees: list[Path], rounds: int, seeds: tuple[int, ...]) -> dict[str, o
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["profile", "options", "compare", "worker", "study", "study-worker"])
+    parser.add_argument(
+        "what", choices=["profile", "options", "compare", "worker", "study", "study-worker", "study-profile"]
+    )
     parser.add_argument("trees", nargs="*", type=Path, help="compare: BASE NEW roots; worker: ROOT")
     parser.add_argument("--seeds", type=int, nargs="+", default=list(STUDY_SEEDS), help="study: user seeds")
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated time per run, s")
@@ -385,6 +454,10 @@ def main() -> None:
     if args.what == "study-worker":
         _import_tree(args.trees[0])
         print(json.dumps(_study_rows(tuple(args.seeds))))
+        return
+    if args.what == "study-profile":
+        _import_tree(args.trees[0] if args.trees else Path(__file__).resolve().parents[1])
+        print(json.dumps(study_profile(args.runs), indent=2))
         return
     if args.what == "study":
         if len(args.trees) not in (1, 2):

@@ -273,6 +273,12 @@ def run_trial(
     if setup.box is not None:
         sizes["box"] = 2.0 * np.asarray(BOX_HALF_SIZE)
     start_base_z = float(bottle_base(arm)[2])
+    bottle_body = model.body("bottle").id
+    bottle_position, bottle_rotation = data.xpos[bottle_body], data.xmat[bottle_body]  # views, (3,), (9,)
+    half_height = 0.5 * BOTTLE_HEIGHT
+    box_objects = setup.objects["box"] if setup.box is not None else None
+    finger_1, finger_2 = finger_joints
+    qpos = data.qpos
 
     joystick_mode = "xy" if interface == "2axis" else "xyz"
     command = np.zeros(3)
@@ -296,13 +302,13 @@ def run_trial(
         position = arm.ee_position()
         path_length += float(np.linalg.norm(position - previous))
         previous = position
-        objects = {"bottle": bottle_base(arm)}
-        if setup.box is not None:
-            objects["box"] = setup.objects["box"]
+        objects = {"bottle": bottle_position - half_height * bottle_rotation[2::3]}  # = bottle_base(arm)
+        if box_objects is not None:
+            objects["box"] = box_objects
         view = PersonView(
             time=t,
             ee_position=position,
-            gripper_opening=float(data.qpos[finger_joints[0]] + data.qpos[finger_joints[1]]),
+            gripper_opening=float(qpos[finger_1] + qpos[finger_2]),
             objects=objects,
             object_sizes=sizes,
             state=None if template is None else template.active.name,
@@ -383,8 +389,7 @@ def run_trial(
         elif template is not None and template.holding:
             sent, sent_time = np.zeros(3), t
         result = controller.step(q, sent, sent_time, t)
-        arm.apply_joint_velocity(result.velocity, dt)
-        arm.step(substeps)
+        arm.drive(result.velocity, substeps)  # = apply_joint_velocity(velocity, dt) then step(substeps)
         diag = result.diagnostics
         if condition != "C0" and math.isfinite(diag.level):
             if diag.level >= WALL_LEVEL:
@@ -393,24 +398,24 @@ def run_trial(
             if query is not None and query.level > 1.0:
                 depth = max(depth, math.hypot(*query.local) * (1.0 - 1.0 / query.level))
         contact_now = False
-        for i in range(data.ncon):
-            contact = data.contact[i]
-            g1, g2 = int(contact.geom1), int(contact.geom2)
-            if arm_geoms[g1] == arm_geoms[g2]:
-                continue
-            other = g2 if arm_geoms[g1] else g1
-            if other == bottle_geom:
-                mujoco.mj_contactForce(model, data, i, force)
-                peak_force = max(peak_force, abs(float(force[0])))
-            else:
-                contact_now = True
-                if other == box_geom:
-                    touched_box = True
+        if data.ncon:
+            contact_geoms = data.contact.geom
+            on_arm = arm_geoms[contact_geoms]  # (ncon, 2)
+            for i in np.flatnonzero(on_arm[:, 0] != on_arm[:, 1]).tolist():
+                other = int(contact_geoms[i, 1] if on_arm[i, 0] else contact_geoms[i, 0])
+                if other == bottle_geom:
+                    mujoco.mj_contactForce(model, data, i, force)
+                    peak_force = max(peak_force, abs(float(force[0])))
+                else:
+                    contact_now = True
+                    if other == box_geom:
+                        touched_box = True
         if contact_now and not touching:
             collisions += 1
         touching = contact_now
-        lift = float(bottle_base(arm)[2]) - start_base_z
-        tilt = bottle_tilt(arm)
+        # = bottle_base(arm)[2] and bottle_tilt(arm)
+        lift = float(bottle_position[2] - half_height * bottle_rotation[8]) - start_base_z
+        tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(bottle_rotation[8])))))
         if touched_box or tilt > 60.0:
             if not success:
                 time_s = (k + 1) * dt
