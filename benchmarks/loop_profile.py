@@ -17,6 +17,7 @@ Run with OPENBLAS_NUM_THREADS=1 (set here for the workers).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -357,11 +358,12 @@ def study_profile(repeats: int) -> dict[str, object]:
     from sctqp.study.trial import run_trial
     from sctqp.study.users import make_user
 
-    def trial(wrap: Callable[[Callable], Callable] | None = None) -> tuple[float, float, int]:
+    def trial(wrap: Callable[[Callable], Callable] | None = None) -> tuple[float, float, float, int]:
         user = make_user("moderate", "3-axis", np.random.default_rng(4), automatic_gripper=True)
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         result = run_trial("T1", "C2", wrap(user) if wrap else user, 4, stop_on_success=False, max_time=20.0)
-        return result.simulated_s, time.perf_counter() - start, round(result.simulated_s * 100)
+        wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+        return result.simulated_s, wall, cpu, round(result.simulated_s * 100)
 
     trial()
     factors, cpu_factors = [], []
@@ -383,7 +385,7 @@ def study_profile(repeats: int) -> dict[str, object]:
         scene.mujoco = _TimedMujoco()  # type: ignore[assignment]
         SharedController.step = _timed(raw_controller_step, totals, "controller step")  # type: ignore[method-assign]
         try:
-            _, wall, _, ticks = trial(lambda user: _timed(user, totals, "user"))
+            _, wall, _, ticks = trial(functools.partial(_timed, totals=totals, key="user"))
         finally:
             scene.mujoco = mujoco
             SharedController.step = raw_controller_step  # type: ignore[method-assign]

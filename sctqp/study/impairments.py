@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -90,6 +90,24 @@ def as_float(value: object) -> float:
         return math.nan
 
 
+def finite_vector(vector: np.ndarray) -> bool:
+    """Whether every entry of the 1-D float array is finite (np.all(np.isfinite(v)) without its overhead)."""
+    return all(map(math.isfinite, vector.tolist()))
+
+
+def clip_unit(vector: np.ndarray) -> np.ndarray:
+    """np.clip(vector, -1, 1) (same values, NaN kept) for a float array, without np.clip's overhead."""
+    return np.minimum(np.maximum(vector, -1.0), 1.0)
+
+
+def _with_objects(view: PersonView, objects: dict[str, np.ndarray]) -> PersonView:
+    """dataclasses.replace(view, objects=objects) for the frozen PersonView, without its overhead."""
+    seen = object.__new__(type(view))
+    seen.__dict__.update(view.__dict__)
+    seen.__dict__["objects"] = objects
+    return seen
+
+
 def check_rng(rng: object) -> np.random.Generator:
     """``rng`` if it is a numpy Generator, else InvalidParameterError."""
     if not isinstance(rng, np.random.Generator):
@@ -150,7 +168,7 @@ class PerceptionBias:
                 seen[name] = np.asarray(view.objects[name], dtype=np.float64) + self.offsets[name]
             except (TypeError, ValueError):  # not a position: the person does not see that object
                 continue
-        return replace(view, objects=seen)
+        return _with_objects(view, seen)
 
 
 class Fatigue:

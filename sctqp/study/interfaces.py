@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sctqp.errors import InvalidParameterError
-from sctqp.study.impairments import as_float, check_rng
+from sctqp.study.impairments import as_float, check_rng, clip_unit
 from sctqp.study.view import PersonView, UserOutput
 
 __all__ = ["DeviceOutput", "ThreeAxisJoystick", "TwoAxisJoystick"]
@@ -41,7 +41,10 @@ class ThreeAxisJoystick:
     def __call__(self, view: PersonView, wanted: UserOutput) -> DeviceOutput:
         if wanted.command is None:
             return DeviceOutput(None, wanted.buttons, held=False)
-        return DeviceOutput(np.clip(wanted.command, -1.0, 1.0), wanted.buttons)
+        command = wanted.command
+        if type(command) is np.ndarray and command.dtype == np.float64:
+            return DeviceOutput(clip_unit(command), wanted.buttons)
+        return DeviceOutput(np.clip(command, -1.0, 1.0), wanted.buttons)
 
 
 class TwoAxisJoystick:
@@ -113,8 +116,8 @@ class TwoAxisJoystick:
         mode = self._mode(view)
         if wanted.command is None:
             return DeviceOutput(None, wanted.buttons, held=False)
-        command = np.clip(np.asarray(wanted.command, dtype=np.float64), -1.0, 1.0)
-        if not np.all(np.isfinite(command)):
+        command = clip_unit(np.asarray(wanted.command, dtype=np.float64))
+        if not np.isfinite(command).all():
             return DeviceOutput(None, wanted.buttons, held=False)
         if self._wants_other_mode(mode, command):
             pause = float(self.rng.uniform(*self.switch_time))

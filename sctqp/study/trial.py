@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -38,6 +39,7 @@ from sctqp.robot.ik import solve_position_ik
 from sctqp.sim.scenarios import PICK_SKILLS, build_pick_states, load_pick_demonstrations, pick_skills
 from sctqp.sim.scene import MujocoArm
 from sctqp.skill import Skill
+from sctqp.study.impairments import clip_unit
 from sctqp.study.tasks import (
     BOTTLE_HEIGHT,
     BOTTLE_NOMINAL_BASE,
@@ -157,6 +159,19 @@ def _robot() -> RobotModel:
     return RobotModel.panda()
 
 
+_SCENES = threading.local()
+
+
+def _scene_arm(with_box: bool, robot: RobotModel) -> MujocoArm:
+    """The bundled scene's MujocoArm, loaded once per thread and scene (a trial resets it to a keyframe,
+    which leaves MjData as a fresh one; loading the XML took about 20 ms a trial)."""
+    arms = _SCENES.__dict__.setdefault("arms", {})
+    key = (bool(with_box), id(robot))
+    if key not in arms:
+        arms[key] = MujocoArm(scene_path(with_box), robot)
+    return arms[key]
+
+
 def _reference_command(controller: SharedController, position: np.ndarray) -> np.ndarray:
     """The autonomous reference: a unit-bounded command towards the active tube's directrix point
     REFERENCE_LOOKAHEAD m (arc length) ahead of the end effector's section."""
@@ -240,7 +255,7 @@ def run_trial(
         for name, skill in anchored.items()
     }
     robot = _robot()
-    arm = MujocoArm(scene_path(task == "T3"), robot)
+    arm = _scene_arm(task == "T3", robot)
     dt = 1.0 / control_rate
     substeps = round(dt / arm.timestep)
     start = skills["approach"].kmp.predict_mean([0.02])[0]
@@ -300,7 +315,8 @@ def run_trial(
         t = k * dt
         q = arm.q()
         position = arm.ee_position()
-        path_length += float(np.linalg.norm(position - previous))
+        step_vector = position - previous
+        path_length += math.sqrt(float(step_vector.dot(step_vector)))  # = np.linalg.norm, bit for bit
         previous = position
         objects = {"bottle": bottle_position - half_height * bottle_rotation[2::3]}  # = bottle_base(arm)
         if box_objects is not None:
@@ -352,7 +368,11 @@ def run_trial(
             device = _device_command(raw, joystick_mode)
             command = device
             command_time = t
-            if device is not None and np.all(np.isfinite(device)):
+            if type(device) is np.ndarray and device.dtype == np.float64:  # the usual case, cheaper
+                if np.isfinite(device).all():
+                    clipped = clip_unit(device)
+                    effort += min(1.0, math.sqrt(float(clipped.dot(clipped)))) * dt  # np.linalg.norm
+            elif device is not None and np.all(np.isfinite(device)):
                 effort += min(1.0, float(np.linalg.norm(np.clip(device, -1.0, 1.0)))) * dt
         if template is not None:
             query = controller.last_query
@@ -401,7 +421,7 @@ def run_trial(
         if data.ncon:
             contact_geoms = data.contact.geom
             on_arm = arm_geoms[contact_geoms]  # (ncon, 2)
-            for i in np.flatnonzero(on_arm[:, 0] != on_arm[:, 1]).tolist():
+            for i in (on_arm[:, 0] != on_arm[:, 1]).nonzero()[0].tolist():
                 other = int(contact_geoms[i, 1] if on_arm[i, 0] else contact_geoms[i, 0])
                 if other == bottle_geom:
                     mujoco.mj_contactForce(model, data, i, force)

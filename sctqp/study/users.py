@@ -28,6 +28,8 @@ from sctqp.study.impairments import (
     WrongAxisBursts,
     as_float,
     check_rng,
+    clip_unit,
+    finite_vector,
 )
 from sctqp.study.interfaces import DeviceOutput, ThreeAxisJoystick, TwoAxisJoystick
 from sctqp.study.view import PersonView, UserOutput
@@ -258,7 +260,7 @@ class PickIntent:
             hand = np.asarray(view.ee_position, dtype=np.float64)
         except (TypeError, ValueError):
             return UserOutput(None)
-        if not (math.isfinite(t) and hand.shape == (3,) and np.all(np.isfinite(hand))):
+        if not (math.isfinite(t) and hand.shape == (3,) and finite_vector(hand)):
             return UserOutput(None)
         opening = as_float(view.gripper_opening)
         if math.isfinite(opening):
@@ -277,7 +279,7 @@ class PickIntent:
             size = size.reshape(3)
         except (TypeError, ValueError):
             return UserOutput(np.zeros(3))
-        if not (np.all(np.isfinite(base)) and np.all(np.isfinite(size))):
+        if not (finite_vector(base) and finite_vector(size)):
             return UserOutput(np.zeros(3))
         grasp = base + np.array([0.0, 0.0, size[2] - self.grasp_depth])
         buttons: set[str] = set()
@@ -433,7 +435,7 @@ class SimulatedUser:
             moved = np.asarray(axes, dtype=np.float64)
             for motor_filter in self.motor:  # every filter steps every tick, so their clocks stay in step
                 moved = motor_filter(t, dt, moved, intensity)
-            axes = np.clip(moved, -1.0, 1.0) if device.held else np.asarray(axes, dtype=np.float64)
+            axes = clip_unit(moved) if device.held else np.asarray(axes, dtype=np.float64)
         output = UserOutput(axes, device.buttons)
         return self.delay(t, output) if self.delay is not None else output
 
