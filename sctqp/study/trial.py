@@ -172,13 +172,29 @@ def _scene_arm(with_box: bool, robot: RobotModel) -> MujocoArm:
     return arms[key]
 
 
+_ARCS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _arc_lengths(centres: np.ndarray) -> np.ndarray:
+    """(n,) m, the directrix's cumulative chord length at its (n, 3) centres (cached per centres array: the
+    autonomous reference asks for it every tick)."""
+    cached = _ARCS.get(id(centres))
+    if cached is not None and cached[0] is centres:
+        return cached[1]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=1))])
+    if len(_ARCS) >= 16:
+        _ARCS.clear()
+    _ARCS[id(centres)] = (centres, arc)
+    return arc
+
+
 def _reference_command(controller: SharedController, position: np.ndarray) -> np.ndarray:
     """The autonomous reference: a unit-bounded command towards the active tube's directrix point
     REFERENCE_LOOKAHEAD m (arc length) ahead of the end effector's section."""
     cylinder = controller.cylinder
     query = controller.last_query
     centres = cylinder.centers
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=1))])
+    arc = _arc_lengths(centres)
     here = 0.0 if query is None else float(arc[min(max(int(query.index), 0), arc.shape[0] - 1)])
     ahead = min(here + REFERENCE_LOOKAHEAD, float(arc[-1]))
     target = np.array([np.interp(ahead, arc, centres[:, i]) for i in range(3)])
@@ -187,6 +203,22 @@ def _reference_command(controller: SharedController, position: np.ndarray) -> np
     return command / norm if norm > 1.0 else command
 
 
+def _single_threaded_blas(function: Callable[..., TrialResult]) -> Callable[..., TrialResult]:
+    """``function`` run with one BLAS thread: the skills' learning and corrections round differently with
+    more threads (docs/design.md, "Throughput"), so a trial's result does not depend on the process's
+    thread settings. threadpoolctl comes with scikit-learn."""
+
+    @functools.wraps(function)
+    def wrapper(*args: object, **kwargs: object) -> TrialResult:
+        from threadpoolctl import ThreadpoolController
+
+        with ThreadpoolController().limit(limits=1, user_api="blas"):
+            return function(*args, **kwargs)
+
+    return wrapper
+
+
+@_single_threaded_blas
 def run_trial(
     task: str,
     condition: str,

@@ -1,0 +1,105 @@
+"""A study trial gives the same result bit for bit: twice in one process, and in a fresh process.
+
+The cause of the run-to-run differences found before (docs/design.md, "Throughput"): proxsuite's AVX-2/512
+builds answer the same problem with the same warm start 1e-16 apart depending on where their buffers lie in
+memory, and the arm's contacts with the bottle amplify that to percent-level metric differences.
+sctqp.control.qp loads proxsuite's portable build instead.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sctqp.control import qp as qp_module
+from sctqp.control.qp import TickQP
+from sctqp.study.runner import TrialSpec, run_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+#: T1 in plain teleoperation: the first tick whose answer differed with the AVX-512 build was at about 1 s.
+SPEC = TrialSpec("T1", "C0", "3axis", "moderate", 0, max_time=3.0)
+
+
+def _metrics(row: dict[str, str]) -> dict[str, str]:
+    """The row without its wall-clock time (every other column is a result of the trial)."""
+    return {key: value for key, value in row.items() if key != "wall_s"}
+
+
+def _portable_build_loaded() -> bool:
+    return "avx" not in qp_module.proxsuite.proxqp.dense.QP.__module__
+
+
+def test_sctqp_loads_the_portable_proxsuite_build_in_a_fresh_process() -> None:
+    code = "import sctqp.study.runner, proxsuite; print(proxsuite.proxqp.dense.QP.__module__)"
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT, timeout=120
+    )
+    module = out.stdout.strip().splitlines()[-1]
+    assert module.startswith("proxsuite.proxsuite_pywrap.")  # not proxsuite_pywrap_avx2 / _avx512
+
+
+def test_tick_qp_answers_do_not_depend_on_the_heap(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The QP sequence of a real trial, replayed on fresh TickQPs at different heap states: the same bits."""
+    if not _portable_build_loaded():
+        pytest.skip("proxsuite was imported before sctqp in this process (its SIMD build is loaded)")
+    problems: list[tuple[np.ndarray, bool]] = []
+    shapes: list[tuple[int, int]] = []
+    solve = TickQP.solve
+
+    def recording_solve(self: TickQP) -> object:
+        problems.append((self._buffer.copy(), self._cold_next))
+        shapes.append((self.n, self.n_in))
+        return solve(self)
+
+    monkeypatch.setattr(TickQP, "solve", recording_solve)
+    run_spec(TrialSpec("T1", "C0", "3axis", "moderate", 0, max_time=1.2))
+    monkeypatch.setattr(TickQP, "solve", solve)
+    assert len(problems) == 120 and len(set(shapes)) == 1
+
+    def replay() -> np.ndarray:
+        qp = TickQP(*shapes[0])
+        answers = []
+        for buffer, cold in problems:
+            qp._buffer[:] = buffer
+            if cold:
+                qp.reset()
+            qp.solve()
+            answers.append(np.array(qp.raw_solution))
+        return np.array(answers)
+
+    reference = replay()
+    rng = np.random.default_rng(0)
+    kept = []
+    for _ in range(12):  # the AVX-512 build differed in about 1 replay of 4
+        kept.append(np.zeros(int(rng.integers(1, 400))))  # moves where the next allocations land
+        kept.append(bytearray(int(rng.integers(1, 5000))))
+        np.testing.assert_array_equal(replay(), reference)
+
+
+def test_a_trial_repeats_bit_for_bit_in_one_process_and_in_a_fresh_one() -> None:
+    first = _metrics(run_spec(SPEC))
+    second = _metrics(run_spec(SPEC))
+    assert second == first
+    code = (
+        "import json, sys; from sctqp.study.runner import TrialSpec, run_spec; "
+        f"print(json.dumps(run_spec(TrialSpec(*{json.dumps(list(SPEC.__dict__.values()))}))))"
+    )
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
+        env=env,
+        timeout=300,
+    )
+    fresh = _metrics(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert fresh == first
+    assert float(first["path_length"]) > 0.1 and float(first["effort"]) > 0.5  # the arm moved: a real check
