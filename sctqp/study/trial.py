@@ -164,7 +164,7 @@ _SCENES = threading.local()
 
 def _scene_arm(with_box: bool, robot: RobotModel) -> MujocoArm:
     """The bundled scene's MujocoArm, loaded once per thread and scene (a trial resets it to a keyframe,
-    which leaves MjData as a fresh one; loading the XML took about 20 ms a trial)."""
+    which leaves MjData as a fresh one; docs/design.md, "Throughput")."""
     arms = _SCENES.__dict__.setdefault("arms", {})
     key = (bool(with_box), id(robot))
     if key not in arms:
