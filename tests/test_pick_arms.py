@@ -20,6 +20,8 @@ between the arm and the table, no MuJoCo warning.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
@@ -28,6 +30,7 @@ from sctqp.sim import arms
 from sctqp.sim.arms import ARM_NAMES, ArmSpec, arm_spec
 from sctqp.sim.scenarios import pick_skills
 from sctqp.sim.scene import MujocoArm
+from sctqp.study import trial
 from sctqp.study.tasks import BOTTLE_NOMINAL_BASE, SUCCESS_LIFT, SUCCESS_TILT_DEG
 from sctqp.study.trial import run_trial
 from sctqp.study.users import make_user
@@ -78,6 +81,7 @@ def arm_box(monkeypatch) -> list[MujocoArm]:
         return arm
 
     monkeypatch.setattr(arms.ArmSpec, "make_arm", spy)
+    monkeypatch.setattr(trial, "_SCENES", threading.local())  # trials keep a scene per thread: start empty
     return built
 
 

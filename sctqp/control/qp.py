@@ -21,14 +21,39 @@ from __future__ import annotations
 
 import enum
 import math
+import os
+import sys
 import time
+import types
 from dataclasses import dataclass
 
 import numba
 import numpy as np
-import proxsuite
 
 from sctqp.errors import InvalidParameterError
+
+
+def _import_proxsuite() -> types.ModuleType:
+    """proxsuite, with its portable build (no AVX kernels) unless SCTQP_PROXSUITE_SIMD=1: the AVX-2/512
+    builds' answers depend on where their buffers lie in memory (1e-16 apart, so a trial is not repeatable;
+    docs/design.md, "Throughput"). If proxsuite was imported before, its loaded build is used."""
+    if "proxsuite" in sys.modules or os.environ.get("SCTQP_PROXSUITE_SIMD") == "1":
+        import proxsuite
+
+        return proxsuite
+    stand_in = types.ModuleType("proxsuite.instructionset")
+    stand_in.has_AVX512F = stand_in.has_AVX2 = lambda: False  # type: ignore[attr-defined]
+    sys.modules["proxsuite.instructionset"] = stand_in  # proxsuite picks its build from this module
+    try:
+        import proxsuite
+    finally:
+        del sys.modules["proxsuite.instructionset"]
+    if getattr(proxsuite, "__dict__", {}).get("instructionset") is stand_in:
+        del proxsuite.__dict__["instructionset"]  # the real one loads on its next import
+    return proxsuite
+
+
+proxsuite = _import_proxsuite()
 
 
 @numba.njit(cache=True)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -33,9 +34,12 @@ from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.control.settings import CapSettings, CylinderRowSettings
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.errors import InvalidParameterError
-from sctqp.sim.arms import arm_spec
+from sctqp.robot import RobotModel
+from sctqp.sim.arms import ArmSpec, arm_spec
 from sctqp.sim.scenarios import PICK_SKILLS, build_pick_states, load_pick_demonstrations, pick_skills
+from sctqp.sim.scene import MujocoArm
 from sctqp.skill import Skill
+from sctqp.study.impairments import clip_unit
 from sctqp.study.tasks import (
     BOTTLE_HEIGHT,
     BOTTLE_NOMINAL_BASE,
@@ -149,13 +153,42 @@ def _anchored_skills(skill_seed: int, base: tuple[float, float, float]) -> dict[
     }
 
 
+_SCENES = threading.local()
+
+
+def _scene_arm(spec: ArmSpec, with_box: bool, robot: RobotModel) -> MujocoArm:
+    """The arm's bundled scene as a MujocoArm, loaded once per thread, arm and scene (a trial resets it to a
+    keyframe, which leaves MjData as a fresh one; docs/design.md, "Throughput")."""
+    arms = _SCENES.__dict__.setdefault("arms", {})
+    key = (spec.name, bool(with_box), id(robot))
+    if key not in arms:
+        arms[key] = spec.make_arm(robot, with_box=with_box)
+    return arms[key]
+
+
+_ARCS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _arc_lengths(centres: np.ndarray) -> np.ndarray:
+    """(n,) m, the directrix's cumulative chord length at its (n, 3) centres (cached per centres array: the
+    autonomous reference asks for it every tick)."""
+    cached = _ARCS.get(id(centres))
+    if cached is not None and cached[0] is centres:
+        return cached[1]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=1))])
+    if len(_ARCS) >= 16:
+        _ARCS.clear()
+    _ARCS[id(centres)] = (centres, arc)
+    return arc
+
+
 def _reference_command(controller: SharedController, position: np.ndarray) -> np.ndarray:
     """The autonomous reference: a unit-bounded command towards the active tube's directrix point
     REFERENCE_LOOKAHEAD m (arc length) ahead of the end effector's section."""
     cylinder = controller.cylinder
     query = controller.last_query
     centres = cylinder.centers
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=1))])
+    arc = _arc_lengths(centres)
     here = 0.0 if query is None else float(arc[min(max(int(query.index), 0), arc.shape[0] - 1)])
     ahead = min(here + REFERENCE_LOOKAHEAD, float(arc[-1]))
     target = np.array([np.interp(ahead, arc, centres[:, i]) for i in range(3)])
@@ -164,6 +197,22 @@ def _reference_command(controller: SharedController, position: np.ndarray) -> np
     return command / norm if norm > 1.0 else command
 
 
+def _single_threaded_blas(function: Callable[..., TrialResult]) -> Callable[..., TrialResult]:
+    """``function`` run with one BLAS thread: the skills' learning and corrections round differently with
+    more threads (docs/design.md, "Throughput"), so a trial's result does not depend on the process's
+    thread settings. threadpoolctl comes with scikit-learn."""
+
+    @functools.wraps(function)
+    def wrapper(*args: object, **kwargs: object) -> TrialResult:
+        from threadpoolctl import ThreadpoolController
+
+        with ThreadpoolController().limit(limits=1, user_api="blas"):
+            return function(*args, **kwargs)
+
+    return wrapper
+
+
+@_single_threaded_blas
 def run_trial(
     task: str,
     condition: str,
@@ -235,7 +284,7 @@ def run_trial(
         for name, skill in anchored.items()
     }
     robot = spec.robot()
-    arm = spec.make_arm(robot, with_box=task == "T3")
+    arm = _scene_arm(spec, task == "T3", robot)
     dt = 1.0 / control_rate
     substeps = round(dt / arm.timestep)
     start = skills["approach"].kmp.predict_mean([0.02])[0]
@@ -267,6 +316,20 @@ def run_trial(
     if setup.box is not None:
         sizes["box"] = 2.0 * np.asarray(BOX_HALF_SIZE)
     start_base_z = float(bottle_base(arm)[2])
+    bottle_body = model.body("bottle").id
+    bottle_position, bottle_rotation = data.xpos[bottle_body], data.xmat[bottle_body]  # views, (3,), (9,)
+    half_height = 0.5 * BOTTLE_HEIGHT
+    box_objects = setup.objects["box"] if setup.box is not None else None
+    qpos = data.qpos
+    if spec.tip_sites is None:  # sliding pads: the finger joint positions add up to the gap
+        finger_1, finger_2 = (model.joint(name).qposadr[0] for name in spec.finger_joints)
+
+        def finger_gap() -> float:
+            return float(qpos[finger_1] + qpos[finger_2])
+    else:
+
+        def finger_gap() -> float:
+            return spec.finger_gap(arm)
 
     joystick_mode = "xy" if interface == "2axis" else "xyz"
     command = np.zeros(3)
@@ -288,15 +351,16 @@ def run_trial(
         t = k * dt
         q = arm.q()
         position = arm.ee_position()
-        path_length += float(np.linalg.norm(position - previous))
+        step_vector = position - previous
+        path_length += math.sqrt(float(step_vector.dot(step_vector)))  # = np.linalg.norm, bit for bit
         previous = position
-        objects = {"bottle": bottle_base(arm)}
-        if setup.box is not None:
-            objects["box"] = setup.objects["box"]
+        objects = {"bottle": bottle_position - half_height * bottle_rotation[2::3]}  # = bottle_base(arm)
+        if box_objects is not None:
+            objects["box"] = box_objects
         view = PersonView(
             time=t,
             ee_position=position,
-            gripper_opening=spec.finger_gap(arm),
+            gripper_opening=finger_gap(),
             objects=objects,
             object_sizes=sizes,
             state=None if template is None else template.active.name,
@@ -340,7 +404,11 @@ def run_trial(
             device = _device_command(raw, joystick_mode)
             command = device
             command_time = t
-            if device is not None and np.all(np.isfinite(device)):
+            if type(device) is np.ndarray and device.dtype == np.float64:  # the usual case, cheaper
+                if np.isfinite(device).all():
+                    clipped = clip_unit(device)
+                    effort += min(1.0, math.sqrt(float(clipped.dot(clipped)))) * dt  # np.linalg.norm
+            elif device is not None and np.all(np.isfinite(device)):
                 effort += min(1.0, float(np.linalg.norm(np.clip(device, -1.0, 1.0)))) * dt
         if template is not None:
             query = controller.last_query
@@ -377,8 +445,7 @@ def run_trial(
         elif template is not None and template.holding:
             sent, sent_time = np.zeros(3), t
         result = controller.step(q, sent, sent_time, t)
-        arm.apply_joint_velocity(result.velocity, dt)
-        arm.step(substeps)
+        arm.drive(result.velocity, substeps)  # = apply_joint_velocity(velocity, dt) then step(substeps)
         diag = result.diagnostics
         if condition != "C0" and math.isfinite(diag.level):
             if diag.level >= WALL_LEVEL:
@@ -387,24 +454,24 @@ def run_trial(
             if query is not None and query.level > 1.0:
                 depth = max(depth, math.hypot(*query.local) * (1.0 - 1.0 / query.level))
         contact_now = False
-        for i in range(data.ncon):
-            contact = data.contact[i]
-            g1, g2 = int(contact.geom1), int(contact.geom2)
-            if arm_geoms[g1] == arm_geoms[g2]:
-                continue
-            other = g2 if arm_geoms[g1] else g1
-            if other == bottle_geom:
-                mujoco.mj_contactForce(model, data, i, force)
-                peak_force = max(peak_force, abs(float(force[0])))
-            else:
-                contact_now = True
-                if other == box_geom:
-                    touched_box = True
+        if data.ncon:
+            contact_geoms = data.contact.geom
+            on_arm = arm_geoms[contact_geoms]  # (ncon, 2)
+            for i in (on_arm[:, 0] != on_arm[:, 1]).nonzero()[0].tolist():
+                other = int(contact_geoms[i, 1] if on_arm[i, 0] else contact_geoms[i, 0])
+                if other == bottle_geom:
+                    mujoco.mj_contactForce(model, data, i, force)
+                    peak_force = max(peak_force, abs(float(force[0])))
+                else:
+                    contact_now = True
+                    if other == box_geom:
+                        touched_box = True
         if contact_now and not touching:
             collisions += 1
         touching = contact_now
-        lift = float(bottle_base(arm)[2]) - start_base_z
-        tilt = bottle_tilt(arm)
+        # = bottle_base(arm)[2] and bottle_tilt(arm)
+        lift = float(bottle_position[2] - half_height * bottle_rotation[8]) - start_base_z
+        tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(bottle_rotation[8])))))
         if touched_box or tilt > 60.0:
             if not success:
                 time_s = (k + 1) * dt
