@@ -125,7 +125,8 @@ class SharedController:
 
     robot: a KinematicModel (e.g. RobotModel); cylinder: a CylinderLike (e.g. GeneralizedCylinder); mapping:
     LinearVelocityMapping or AngularVelocityMapping; config: ControllerConfig; extra_blocks: more
-    ConstraintBlocks whose rows are appended after the cylinder's (e.g. keep-out half-spaces).
+    ConstraintBlocks whose rows are appended after the cylinder's (e.g. keep-out half-spaces, the orientation
+    cone); an extra block with a ``reset()`` method is reset after the warm-up and by :meth:`reset`.
     """
 
     def __init__(
@@ -259,7 +260,15 @@ class SharedController:
         read_answer(qp.x, jacobian, qp.row_excess, np.empty(self.nv), np.empty(3))
         qp.warm_up()
         self.cylinder_block.forget()
+        self._reset_extra_blocks()
         self._query_buffer.fill(0.0)
+
+    def _reset_extra_blocks(self) -> None:
+        """Call ``reset()`` on the extra blocks that have one (they forget the state of past ticks)."""
+        for block in self.extra_blocks:
+            reset = getattr(block, "reset", None)
+            if callable(reset):
+                reset()
 
     # ------------------------------------------------------------------ public API
     def set_cylinder(self, cylinder: CylinderLike, section_velocity: np.ndarray | None = None) -> None:
@@ -292,11 +301,12 @@ class SharedController:
         self.mapping = mapping
 
     def reset(self) -> None:
-        """Forget the phase hint, held orientation and last command."""
+        """Forget the phase hint, held orientation, last command and the extra blocks' past ticks."""
         self.phase_hint = None
         self._query_fresh = False
         self._query_object = None
         self.cylinder_block.forget()
+        self._reset_extra_blocks()
         self.mapping.reset()
         self.qp.reset()
 
@@ -403,6 +413,7 @@ class SharedController:
             self._basis_view,
             self._linear_des,
             self._angular_des,
+            phase,
         )
 
         # constraint blocks (rows and bounds into the QP), objective

@@ -18,9 +18,11 @@ Linear mapping frames: "world" (u in world axes), "tool" (u in the end-effector 
 "cylinder" (u[0] along the directrix tangent t(s), u[1:3] along the section basis columns B(s)).
 
 Orientation of the linear mapping: "hold" keeps the orientation captured at the first tick (or by
-``reset_orientation``), "reference" follows ``reference_rotation`` (3, 3), "free" leaves it unconstrained.
-The desired angular velocity is gain * log3(R_ref R^T) (world frame, rad/s), norm-limited to
-``max_angular_speed``.
+``reset_orientation``), "reference" follows ``reference_rotation`` (3, 3), "track" follows an
+:class:`~sctqp.control.protocols.OrientationReference` at the end effector's phase on the cylinder (the
+phase the tick located; the last one seen, 0 at first, when the tick passes none), "free" leaves it
+unconstrained. The desired angular velocity is gain * log3(R_ref R^T) (world frame, rad/s), norm-limited to
+``max_angular_speed``; zero on a tick where the tracked reference fails (raises or writes non-finite values).
 
 :class:`AngularVelocityMapping` maps u to a world- or tool-frame angular velocity and asks for zero linear
 velocity.
@@ -33,11 +35,12 @@ from typing import Literal
 
 import numpy as np
 
+from sctqp.control.protocols import OrientationReference
 from sctqp.control.status import InputStatus
 from sctqp.errors import InvalidParameterError
 
 LinearFrame = Literal["world", "tool", "cylinder"]
-OrientationMode = Literal["hold", "reference", "free"]
+OrientationMode = Literal["hold", "reference", "track", "free"]
 
 
 def rotation_log(rotation: np.ndarray) -> tuple[float, float, float]:
@@ -261,13 +264,16 @@ class LinearVelocityMapping:
         orientation_gain: float = 2.0,
         max_angular_speed: float = 0.5,
         reference_rotation: np.ndarray | None = None,
+        orientation_reference: OrientationReference | None = None,
     ) -> None:
         if frame not in ("world", "tool", "cylinder"):
             raise InvalidParameterError(f"frame must be 'world', 'tool' or 'cylinder', got {frame!r}")
-        if orientation not in ("hold", "reference", "free"):
+        if orientation not in ("hold", "reference", "track", "free"):
             raise InvalidParameterError(
-                f"orientation must be 'hold', 'reference' or 'free', got {orientation!r}"
+                f"orientation must be 'hold', 'reference', 'track' or 'free', got {orientation!r}"
             )
+        if orientation == "track" and orientation_reference is None:
+            raise InvalidParameterError("orientation='track' needs orientation_reference (an OrientationReference)")
         if not (math.isfinite(orientation_gain) and orientation_gain >= 0.0):
             raise InvalidParameterError(f"orientation_gain must be >= 0 (1/s), got {orientation_gain}")
         if not (math.isfinite(max_angular_speed) and max_angular_speed > 0.0):
@@ -284,6 +290,11 @@ class LinearVelocityMapping:
             raise InvalidParameterError("orientation='reference' needs reference_rotation (3, 3)")
         self._reference_source: np.ndarray | None = None  # the array _reference_entries was read from
         self._reference_entries: list[list[float]] = []
+        self.orientation_reference: OrientationReference | None = None
+        self._tracked = np.eye(3)  # the tracked reference's rotation at this tick (written in place)
+        self._tracked_phase = 0.0  # the last finite phase seen (used on a tick without one)
+        if orientation_reference is not None:
+            self.set_orientation_reference(orientation_reference)
 
     @property
     def max_speed(self) -> float:
@@ -306,6 +317,19 @@ class LinearVelocityMapping:
         rotation.flags.writeable = False  # its entries are cached per array: replace it, never edit it
         self.reference_rotation = rotation
 
+    def set_orientation_reference(self, reference: OrientationReference) -> None:
+        """Follow ``reference`` (an OrientationReference) in the "track" mode (the mode is not changed)."""
+        if not isinstance(reference, OrientationReference):
+            raise InvalidParameterError(
+                f"orientation_reference must provide tool_axis (3,) and orientation_at(phase, rotation_out), "
+                f"got {type(reference).__name__}"
+            )
+        probe = np.eye(3)
+        half_angle = reference.orientation_at(0.0, probe)
+        if not (np.all(np.isfinite(probe)) and math.isfinite(half_angle)):
+            raise InvalidParameterError("orientation_reference.orientation_at(0, R) wrote or returned non-finite values")
+        self.orientation_reference = reference
+
     def reset_orientation(self) -> None:
         """Forget the held orientation; the next tick captures the current one."""
         if self.orientation == "hold":
@@ -327,15 +351,19 @@ class LinearVelocityMapping:
         basis: np.ndarray | None,
         linear_out: np.ndarray,
         angular_out: np.ndarray,
+        phase: float = math.nan,
     ) -> InputStatus:
         """Write the desired linear (3,) m/s and angular (3,) rad/s velocity, world frame.
 
         rotation: (3, 3) current end-effector rotation; tangent (3,) and basis (3, 2): the cylinder section
         frame at the end effector (needed by frame="cylinder"; if None there, the command is treated as
-        invalid).
+        invalid); phase: the end effector's phase on the cylinder (the "track" mode's; NaN: none this tick).
         """
         cond = self._conditioner
-        self._angular(rotation, angular_out)
+        if self.orientation == "track":
+            self._track(rotation, phase, angular_out)
+        else:
+            self._angular(rotation, angular_out)
         stale = cond.stale_factor(command_time, now)
         if stale is not None:
             f = stale
@@ -373,6 +401,18 @@ class LinearVelocityMapping:
         lf[2] = vz
         return InputStatus.OK
 
+    def _track(self, rotation: np.ndarray, phase: float, angular_out: np.ndarray) -> None:
+        """The "track" mode: the reference's rotation at ``phase`` (the last finite one if NaN)."""
+        if phase == phase and abs(phase) != math.inf:
+            self._tracked_phase = phase
+        try:
+            self.orientation_reference.orientation_at(self._tracked_phase, self._tracked)  # type: ignore[union-attr]
+            entries = self._tracked.tolist()
+        except Exception:  # a failing reference: no angular command this tick (the tick never raises)
+            angular_out.fill(0.0)
+            return
+        self._angular_error(entries, rotation, angular_out)
+
     def _angular(self, rotation: np.ndarray, angular_out: np.ndarray) -> None:
         if self.orientation == "free":
             angular_out.fill(0.0)
@@ -385,7 +425,13 @@ class LinearVelocityMapping:
         if reference is not self._reference_source:  # the held or followed orientation changed
             self._reference_source = reference
             self._reference_entries = reference.tolist()
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = self._reference_entries
+        self._angular_error(self._reference_entries, rotation, angular_out)
+
+    def _angular_error(
+        self, reference_entries: list[list[float]], rotation: np.ndarray, angular_out: np.ndarray
+    ) -> None:
+        """gain * log3(R_ref R^T), norm-limited, into angular_out (3,); zero if not finite."""
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = reference_entries
         (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = rotation.tolist()
         # error rotation R_ref R^T, entry (i, j) = row i of R_ref . row j of R
         ex, ey, ez = _rotation_log_entries(
@@ -402,7 +448,10 @@ class LinearVelocityMapping:
         k = self.orientation_gain
         wx, wy, wz = k * ex, k * ey, k * ez
         norm = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if norm > self.max_angular_speed:
+        if not norm <= self.max_angular_speed:
+            if not math.isfinite(norm):  # a non-finite reference: no angular command
+                angular_out.fill(0.0)
+                return
             scale = self.max_angular_speed / norm
             wx, wy, wz = wx * scale, wy * scale, wz * scale
         angular_out[0] = wx
@@ -449,8 +498,10 @@ class AngularVelocityMapping:
         basis: np.ndarray | None,
         linear_out: np.ndarray,
         angular_out: np.ndarray,
+        phase: float = math.nan,
     ) -> InputStatus:
-        """Write linear (3,) = 0 and angular (3,) rad/s velocity (world frame); see LinearVelocityMapping."""
+        """Write linear (3,) = 0 and angular (3,) rad/s velocity (world frame); see LinearVelocityMapping
+        (``phase`` is not used)."""
         cond = self._conditioner
         linear_out.fill(0.0)
         stale = cond.stale_factor(command_time, now)

@@ -1,10 +1,11 @@
 """Constraint blocks of the per-tick QP: joint limits (box), the cylinder's section rows and cap rows,
-keep-out boxes."""
+keep-out boxes, the orientation cone."""
 
 from sctqp.control.constraints.block import PAD_UPPER, BlockViews, ConstraintBlock, TickContext
 from sctqp.control.constraints.cylinder_rows import CapRows, CylinderConstraint, CylinderRows
 from sctqp.control.constraints.joint_limits import JointVelocityBox
 from sctqp.control.constraints.keep_out import BoxKeepOut
+from sctqp.control.constraints.orientation_cone import OrientationCone
 from sctqp.control.settings import CapSettings, CylinderRowSettings, JointLimitSettings, RowMode, SlopeMethod
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "CylinderRows",
     "JointLimitSettings",
     "JointVelocityBox",
+    "OrientationCone",
     "RowMode",
     "SlopeMethod",
     "TickContext",

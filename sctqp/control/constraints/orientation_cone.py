@@ -1,0 +1,269 @@
+"""The orientation cone: the tool axis stays within a cone about a reference axis (a
+:class:`~sctqp.control.constraints.block.ConstraintBlock`, plugged in with
+``SharedController(..., extra_blocks=[OrientationCone(reference)])``).
+
+With a the tool axis (end-effector frame, the reference's ``tool_axis``), z = R a the tool axis and
+z_ref = R_ref(s) a the reference axis at the end effector's phase s, theta(s) the reference's half-angle and
+phi = angle(z, z_ref), one row on the angular velocity w = J_w v (rad/s):
+
+    -n . J_w v <= gain (theta - phi) + min(e . z_ref_dot, 0) - phi2 / dt
+
+where n = (z x z_ref) / |z x z_ref| (turning about n brings z toward z_ref: dphi/dt = -n . w),
+e = (z - (z . z_ref) z_ref) / |z x z_ref| (the direction from z_ref toward z), z_ref_dot the reference axis'
+velocity (difference of the last two ticks; only a reference moving away tightens the row) and
+phi2 = d^2 / (2 tan phi) (phi < pi / 2) the second-order growth of phi for a tangential turn of angle d, with
+d = |z - z_prev| of the last tick (at most theta / 2). ``gain`` (1/s, at most 1 / dt: the discrete
+phi(t + dt) <= theta) sets how fast the axis may approach the wall.
+
+Hard while v = 0 meets it (upper >= 0: inside the cone, reference not moving away); otherwise soft through
+the shared slack with a recovery floor: the upper bound is at least -``recovery_speed`` (rad/s), so the
+return is never asked faster than that, and the slack keeps the QP feasible when the joint limits prevent
+it. z aligned with z_ref (|z x z_ref| < 1e-9, phi < theta): the row is off (zero row, ``PAD_UPPER``). z
+anti-parallel to z_ref: n is a unit vector perpendicular to z (any turn about it reduces phi). Why one
+row and these terms: docs/design.md, "Orientation cone".
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext
+from sctqp.control.orientation import FixedOrientation
+from sctqp.control.protocols import OrientationReference
+from sctqp.cylinder.section_query import PHASE
+from sctqp.errors import InvalidParameterError
+
+__all__ = ["OrientationCone"]
+
+# kernel parameters and state (float64 vector): gain, recovery, theta, dt, then the previous z_ref and z
+K_GAIN, K_RECOVERY, K_THETA, K_DT = 0, 1, 2, 3
+K_HAVE_PREVIOUS, K_PREVIOUS_REF, K_PREVIOUS_Z = 4, 5, 8
+# outputs: angle phi (rad), excess max(phi - theta, 0), softened (1/0)
+K_ANGLE, K_EXCESS, K_SOFT = 11, 12, 13
+WORKSPACE_SIZE = 16
+_ALIGNED = 1e-9  # |z x z_ref| below this: aligned or anti-parallel
+
+
+@numba.njit(cache=True)
+def cone_row_into(
+    rotation: np.ndarray,
+    reference: np.ndarray,
+    tool_axis: np.ndarray,
+    jacobian: np.ndarray,
+    workspace: np.ndarray,
+    row: np.ndarray,
+    slack: np.ndarray,
+    upper: np.ndarray,
+) -> None:
+    """Write the cone row (module docstring) into row (nv,), slack (1,), upper (1,); state in workspace."""
+    ax, ay, az = tool_axis[0], tool_axis[1], tool_axis[2]
+    zx = rotation[0, 0] * ax + rotation[0, 1] * ay + rotation[0, 2] * az
+    zy = rotation[1, 0] * ax + rotation[1, 1] * ay + rotation[1, 2] * az
+    zz = rotation[2, 0] * ax + rotation[2, 1] * ay + rotation[2, 2] * az
+    rx = reference[0, 0] * ax + reference[0, 1] * ay + reference[0, 2] * az
+    ry = reference[1, 0] * ax + reference[1, 1] * ay + reference[1, 2] * az
+    rz = reference[2, 0] * ax + reference[2, 1] * ay + reference[2, 2] * az
+    c = zx * rx + zy * ry + zz * rz
+    nx, ny, nz = zy * rz - zz * ry, zz * rx - zx * rz, zx * ry - zy * rx  # z x z_ref
+    s = math.sqrt(nx * nx + ny * ny + nz * nz)
+    phi = math.atan2(s, c)
+    theta = workspace[K_THETA]
+    dt = workspace[K_DT]
+    # reference velocity and the last tick's turn of z (before the state is overwritten)
+    have_previous = workspace[K_HAVE_PREVIOUS] != 0.0
+    p = K_PREVIOUS_REF
+    dref_x, dref_y, dref_z = rx - workspace[p], ry - workspace[p + 1], rz - workspace[p + 2]
+    p = K_PREVIOUS_Z
+    dzx, dzy, dzz = zx - workspace[p], zy - workspace[p + 1], zz - workspace[p + 2]
+    workspace[K_PREVIOUS_REF], workspace[K_PREVIOUS_REF + 1], workspace[K_PREVIOUS_REF + 2] = rx, ry, rz
+    workspace[K_PREVIOUS_Z], workspace[K_PREVIOUS_Z + 1], workspace[K_PREVIOUS_Z + 2] = zx, zy, zz
+    workspace[K_HAVE_PREVIOUS] = 1.0
+    workspace[K_ANGLE] = phi
+    workspace[K_EXCESS] = phi - theta if phi > theta else 0.0
+    if not (math.isfinite(phi) and math.isfinite(theta)):  # non-finite inputs: let the QP's check stop
+        for j in range(row.shape[0]):
+            row[j] = math.nan
+        upper[0] = math.nan
+        slack[0] = 0.0
+        return
+    feed = 0.0
+    if s > _ALIGNED:
+        inv = 1.0 / s
+        ex, ey, ez = (zx - c * rx) * inv, (zy - c * ry) * inv, (zz - c * rz) * inv
+        nx, ny, nz = nx * inv, ny * inv, nz * inv
+        if have_previous and dt > 0.0:
+            feed = (ex * dref_x + ey * dref_y + ez * dref_z) / dt
+            if feed > 0.0:
+                feed = 0.0  # a reference coming toward z does not loosen the row
+    elif c < 0.0:  # anti-parallel: any axis perpendicular to z
+        bx, by, bz = 0.0, 0.0, 0.0
+        if abs(zx) <= abs(zy) and abs(zx) <= abs(zz):
+            bx = 1.0
+        elif abs(zy) <= abs(zz):
+            by = 1.0
+        else:
+            bz = 1.0
+        nx, ny, nz = zy * bz - zz * by, zz * bx - zx * bz, zx * by - zy * bx
+        norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz = nx / norm, ny / norm, nz / norm
+    else:  # aligned with the reference: deep inside, the row is off
+        for j in range(row.shape[0]):
+            row[j] = 0.0
+        upper[0] = PAD_UPPER
+        slack[0] = 0.0
+        workspace[K_SOFT] = 0.0
+        return
+    second = 0.0
+    if have_previous and dt > 0.0 and 0.0 < phi < 0.5 * math.pi:
+        turn_sq = dzx * dzx + dzy * dzy + dzz * dzz
+        second = turn_sq / (2.0 * math.tan(phi))
+        if second > 0.5 * theta:
+            second = 0.5 * theta
+        second /= dt
+    bound = workspace[K_GAIN] * (theta - phi) + feed - second
+    if bound >= 0.0:
+        slack[0] = 0.0
+        workspace[K_SOFT] = 0.0
+    else:
+        floor = -workspace[K_RECOVERY]
+        bound = bound if bound > floor else floor
+        slack[0] = -1.0
+        workspace[K_SOFT] = 1.0
+    upper[0] = bound
+    for j in range(row.shape[0]):
+        row[j] = -(nx * jacobian[3, j] + ny * jacobian[4, j] + nz * jacobian[5, j])
+
+
+def _positive(value: object, name: str, unit: str) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    out = float(value) if ok else math.nan  # type: ignore[arg-type]
+    if not (math.isfinite(out) and out > 0.0):
+        raise InvalidParameterError(f"{name} must be a finite number > 0 ({unit}), got {value!r}")
+    return out
+
+
+class OrientationCone:
+    """Keep the tool axis within ``reference``'s cone at the end effector's phase (module docstring).
+
+    reference: an OrientationReference (its ``tool_axis`` is the axis bounded); gain (1/s, > 0; capped at
+    1 / dt per tick): approach rate of the wall; recovery_speed (rad/s, > 0): the fastest return asked when
+    outside; capture_first_tick: with a :class:`~sctqp.control.orientation.FixedOrientation`, the first
+    tick after construction or :meth:`reset` captures the end effector's rotation as the reference ("hold
+    the orientation within the half-angle").
+
+    Attributes after each tick: ``angle`` phi (rad), ``half_angle`` theta (rad), ``excess`` max(phi - theta,
+    0) (rad), ``max_excess`` the largest excess since construction or :meth:`reset_record`, ``softened``
+    (the row used the slack this tick).
+    """
+
+    n_rows = 1
+
+    def __init__(
+        self,
+        reference: OrientationReference,
+        *,
+        gain: float = 50.0,
+        recovery_speed: float = 0.2,
+        capture_first_tick: bool = False,
+    ) -> None:
+        if not isinstance(reference, OrientationReference):
+            raise InvalidParameterError(
+                f"reference must provide tool_axis (3,) and orientation_at(phase, rotation_out), got "
+                f"{type(reference).__name__}"
+            )
+        if not isinstance(capture_first_tick, bool):
+            raise InvalidParameterError(f"capture_first_tick must be a bool, got {capture_first_tick!r}")
+        if capture_first_tick and not isinstance(reference, FixedOrientation):
+            raise InvalidParameterError("capture_first_tick needs a FixedOrientation reference")
+        self.gain = _positive(gain, "gain", "1/s")
+        self.recovery_speed = _positive(recovery_speed, "recovery_speed", "rad/s")
+        self.capture_first_tick = capture_first_tick
+        self._workspace = np.zeros(WORKSPACE_SIZE)
+        self._workspace[K_RECOVERY] = self.recovery_speed
+        self._reference_rotation = np.eye(3)
+        self._tool_axis = np.zeros(3)
+        self.set_reference(reference)
+        self.max_excess = 0.0
+        self._capture_pending = capture_first_tick
+        self._views: BlockViews | None = None
+        self._row = np.zeros(0)
+        self._dt = math.nan
+        self._warmed = False
+
+    def set_reference(self, reference: OrientationReference) -> None:
+        """Bound the tool axis by ``reference`` from the next tick (a state change)."""
+        if not isinstance(reference, OrientationReference):
+            raise InvalidParameterError(
+                f"reference must provide tool_axis (3,) and orientation_at(phase, rotation_out), got "
+                f"{type(reference).__name__}"
+            )
+        axis = np.asarray(reference.tool_axis, dtype=np.float64)
+        norm = float(np.linalg.norm(axis)) if axis.shape == (3,) else math.nan
+        if not (math.isfinite(norm) and abs(norm - 1.0) < 1e-6):
+            raise InvalidParameterError(f"reference.tool_axis must be a unit (3,) vector, got {reference.tool_axis!r}")
+        half_angle = reference.orientation_at(0.0, self._reference_rotation)
+        if not (math.isfinite(half_angle) and 0.0 < half_angle < math.pi):
+            raise InvalidParameterError(f"reference half-angle must be in (0, pi) rad, got {half_angle!r}")
+        self.reference = reference
+        self._tool_axis[:] = axis
+        self._workspace[K_HAVE_PREVIOUS] = 0.0
+        self._workspace[K_THETA] = half_angle
+
+    @property
+    def angle(self) -> float:
+        return float(self._workspace[K_ANGLE])
+
+    @property
+    def half_angle(self) -> float:
+        return float(self._workspace[K_THETA])
+
+    @property
+    def excess(self) -> float:
+        return float(self._workspace[K_EXCESS])
+
+    @property
+    def softened(self) -> bool:
+        return bool(self._workspace[K_SOFT])
+
+    def reset(self) -> None:
+        """Forget the last tick (reference velocity, last turn) and re-arm ``capture_first_tick``."""
+        self._workspace[K_HAVE_PREVIOUS] = 0.0
+        self._capture_pending = self.capture_first_tick
+
+    def reset_record(self) -> None:
+        self.max_excess = 0.0
+
+    def bind(self, views: BlockViews) -> None:
+        self._views = views
+        self._row = views.rows[0]
+        views.slack[:] = 0.0
+        views.rows[:] = 0.0
+        views.upper[:] = PAD_UPPER
+
+    def update(self, tick: TickContext) -> None:
+        """Write the cone row of this tick (see :class:`ConstraintBlock`); never raises."""
+        views = self._views
+        if views is None:
+            return
+        workspace = self._workspace
+        if tick.dt != self._dt:
+            self._dt = tick.dt
+            workspace[K_DT] = tick.dt
+            workspace[K_GAIN] = min(self.gain, 1.0 / tick.dt)
+        if self._capture_pending:
+            self.reference.rotation[:] = tick.rotation  # type: ignore[attr-defined]
+            self._capture_pending = False
+        try:
+            workspace[K_THETA] = self.reference.orientation_at(float(tick.query[PHASE]), self._reference_rotation)
+        except Exception:  # a failing reference: keep the last rotation and half-angle (never raise)
+            pass
+        cone_row_into(
+            tick.rotation, self._reference_rotation, self._tool_axis, tick.jacobian, workspace,
+            self._row, views.slack, views.upper,
+        )  # fmt: skip
+        excess = workspace[K_EXCESS]
+        if excess > self.max_excess:
+            self.max_excess = float(excess)
