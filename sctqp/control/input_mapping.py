@@ -22,7 +22,10 @@ Orientation of the linear mapping: "hold" keeps the orientation captured at the 
 :class:`~sctqp.control.protocols.OrientationReference` at the end effector's phase on the cylinder (the
 phase the tick located; the last one seen, 0 at first, when the tick passes none), "free" leaves it
 unconstrained. The desired angular velocity is gain * log3(R_ref R^T) (world frame, rad/s), norm-limited to
-``max_angular_speed``; zero on a tick where the tracked reference fails (raises or writes non-finite values).
+``max_angular_speed``; "track" adds the reference's own angular velocity over the last tick
+(log3(R_ref(k) R_ref(k-1)^T) / (now_k - now_k-1), ``orientation_feedforward``, gaps up to 0.1 s) so that a
+reference turning along the path is followed without lag; zero on a tick where the tracked reference fails
+(raises or writes non-finite values).
 
 :class:`AngularVelocityMapping` maps u to a world- or tool-frame angular velocity and asks for zero linear
 velocity.
@@ -99,6 +102,26 @@ def _rotation_log_entries(
     norm = math.sqrt(ax * ax + ay * ay + az * az)
     return angle * ax / norm, angle * ay / norm, angle * az / norm
 
+
+def _relative_log(a: list[list[float]], b: list[list[float]]) -> tuple[float, float, float]:
+    """log3(A B^T) (3,) rad of two rotations given as nested lists of entries (row-major)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
+    # entry (i, j) of A B^T = row i of A . row j of B
+    return _rotation_log_entries(
+        a00 * b00 + a01 * b01 + a02 * b02,
+        a00 * b10 + a01 * b11 + a02 * b12,
+        a00 * b20 + a01 * b21 + a02 * b22,
+        a10 * b00 + a11 * b01 + a12 * b02,
+        a10 * b10 + a11 * b11 + a12 * b12,
+        a10 * b20 + a11 * b21 + a12 * b22,
+        a20 * b00 + a21 * b01 + a22 * b02,
+        a20 * b10 + a21 * b11 + a22 * b12,
+        a20 * b20 + a21 * b21 + a22 * b22,
+    )
+
+
+_FEEDFORWARD_MAX_GAP = 0.1  # s: the tracked reference's rate is not taken over a longer gap between ticks
 
 _REAL_SCALARS = (float, int, np.floating, np.integer)  # bool (an int subclass) is refused separately
 _REAL_KINDS = frozenset("fiu")  # numpy dtype kinds accepted in a command array: float, signed, unsigned
@@ -265,6 +288,7 @@ class LinearVelocityMapping:
         max_angular_speed: float = 0.5,
         reference_rotation: np.ndarray | None = None,
         orientation_reference: OrientationReference | None = None,
+        orientation_feedforward: bool = True,
     ) -> None:
         if frame not in ("world", "tool", "cylinder"):
             raise InvalidParameterError(f"frame must be 'world', 'tool' or 'cylinder', got {frame!r}")
@@ -273,7 +297,9 @@ class LinearVelocityMapping:
                 f"orientation must be 'hold', 'reference', 'track' or 'free', got {orientation!r}"
             )
         if orientation == "track" and orientation_reference is None:
-            raise InvalidParameterError("orientation='track' needs orientation_reference (an OrientationReference)")
+            raise InvalidParameterError(
+                "orientation='track' needs orientation_reference (an OrientationReference)"
+            )
         if not (math.isfinite(orientation_gain) and orientation_gain >= 0.0):
             raise InvalidParameterError(f"orientation_gain must be >= 0 (1/s), got {orientation_gain}")
         if not (math.isfinite(max_angular_speed) and max_angular_speed > 0.0):
@@ -293,6 +319,13 @@ class LinearVelocityMapping:
         self.orientation_reference: OrientationReference | None = None
         self._tracked = np.eye(3)  # the tracked reference's rotation at this tick (written in place)
         self._tracked_phase = 0.0  # the last finite phase seen (used on a tick without one)
+        self._tracked_previous: list[list[float]] | None = None  # the last tick's tracked rotation
+        self._tracked_time = math.nan  # and its time (s)
+        if not isinstance(orientation_feedforward, bool):
+            raise InvalidParameterError(
+                f"orientation_feedforward must be a bool, got {orientation_feedforward!r}"
+            )
+        self.orientation_feedforward = orientation_feedforward
         if orientation_reference is not None:
             self.set_orientation_reference(orientation_reference)
 
@@ -327,7 +360,9 @@ class LinearVelocityMapping:
         probe = np.eye(3)
         half_angle = reference.orientation_at(0.0, probe)
         if not (np.all(np.isfinite(probe)) and math.isfinite(half_angle)):
-            raise InvalidParameterError("orientation_reference.orientation_at(0, R) wrote or returned non-finite values")
+            raise InvalidParameterError(
+                "orientation_reference.orientation_at(0, R) wrote or returned non-finite values"
+            )
         self.orientation_reference = reference
 
     def reset_orientation(self) -> None:
@@ -336,8 +371,10 @@ class LinearVelocityMapping:
             self.reference_rotation = None
 
     def reset(self) -> None:
-        """Forget held orientation, the last fresh command and the clock history."""
+        """Forget held orientation, the tracked reference's last tick, the last fresh command and the clock
+        history."""
         self.reset_orientation()
+        self._tracked_previous = None
         self._conditioner.last_fresh.fill(0.0)
         self._conditioner.reset_clock()
 
@@ -361,7 +398,7 @@ class LinearVelocityMapping:
         """
         cond = self._conditioner
         if self.orientation == "track":
-            self._track(rotation, phase, angular_out)
+            self._track(rotation, phase, now, angular_out)
         else:
             self._angular(rotation, angular_out)
         stale = cond.stale_factor(command_time, now)
@@ -401,8 +438,9 @@ class LinearVelocityMapping:
         lf[2] = vz
         return InputStatus.OK
 
-    def _track(self, rotation: np.ndarray, phase: float, angular_out: np.ndarray) -> None:
-        """The "track" mode: the reference's rotation at ``phase`` (the last finite one if NaN)."""
+    def _track(self, rotation: np.ndarray, phase: float, now: float, angular_out: np.ndarray) -> None:
+        """The "track" mode: the reference's rotation at ``phase`` (the last finite one if NaN), plus the
+        reference's own angular velocity over the last tick (``orientation_feedforward``)."""
         if phase == phase and abs(phase) != math.inf:
             self._tracked_phase = phase
         try:
@@ -410,8 +448,19 @@ class LinearVelocityMapping:
             entries = self._tracked.tolist()
         except Exception:  # a failing reference: no angular command this tick (the tick never raises)
             angular_out.fill(0.0)
+            self._tracked_previous = None
             return
-        self._angular_error(entries, rotation, angular_out)
+        fx = fy = fz = 0.0
+        previous = self._tracked_previous
+        elapsed = now - self._tracked_time
+        if previous is not None and 0.0 < elapsed <= _FEEDFORWARD_MAX_GAP:
+            fx, fy, fz = _relative_log(entries, previous)
+            inv = 1.0 / elapsed
+            fx, fy, fz = fx * inv, fy * inv, fz * inv
+        if self.orientation_feedforward:
+            self._tracked_previous = entries
+            self._tracked_time = now
+        self._angular_error(entries, rotation.tolist(), angular_out, fx, fy, fz)
 
     def _angular(self, rotation: np.ndarray, angular_out: np.ndarray) -> None:
         if self.orientation == "free":
@@ -425,28 +474,21 @@ class LinearVelocityMapping:
         if reference is not self._reference_source:  # the held or followed orientation changed
             self._reference_source = reference
             self._reference_entries = reference.tolist()
-        self._angular_error(self._reference_entries, rotation, angular_out)
+        self._angular_error(self._reference_entries, rotation.tolist(), angular_out)
 
     def _angular_error(
-        self, reference_entries: list[list[float]], rotation: np.ndarray, angular_out: np.ndarray
+        self,
+        reference_entries: list[list[float]],
+        rotation_entries: list[list[float]],
+        angular_out: np.ndarray,
+        fx: float = 0.0,
+        fy: float = 0.0,
+        fz: float = 0.0,
     ) -> None:
-        """gain * log3(R_ref R^T), norm-limited, into angular_out (3,); zero if not finite."""
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = reference_entries
-        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = rotation.tolist()
-        # error rotation R_ref R^T, entry (i, j) = row i of R_ref . row j of R
-        ex, ey, ez = _rotation_log_entries(
-            a00 * b00 + a01 * b01 + a02 * b02,
-            a00 * b10 + a01 * b11 + a02 * b12,
-            a00 * b20 + a01 * b21 + a02 * b22,
-            a10 * b00 + a11 * b01 + a12 * b02,
-            a10 * b10 + a11 * b11 + a12 * b12,
-            a10 * b20 + a11 * b21 + a12 * b22,
-            a20 * b00 + a21 * b01 + a22 * b02,
-            a20 * b10 + a21 * b11 + a22 * b12,
-            a20 * b20 + a21 * b21 + a22 * b22,
-        )
+        """f + gain * log3(R_ref R^T), norm-limited, into angular_out (3,); zero if not finite."""
+        ex, ey, ez = _relative_log(reference_entries, rotation_entries)
         k = self.orientation_gain
-        wx, wy, wz = k * ex, k * ey, k * ez
+        wx, wy, wz = fx + k * ex, fy + k * ey, fz + k * ez
         norm = math.sqrt(wx * wx + wy * wy + wz * wz)
         if not norm <= self.max_angular_speed:
             if not math.isfinite(norm):  # a non-finite reference: no angular command

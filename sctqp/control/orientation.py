@@ -28,9 +28,13 @@ def check_rotation(value: object, name: str) -> np.ndarray:
     try:
         array = np.array(value, dtype=np.float64)
     except Exception:
-        raise InvalidParameterError(f"{name} must be a finite (3, 3) rotation matrix, got {value!r}") from None
+        raise InvalidParameterError(
+            f"{name} must be a finite (3, 3) rotation matrix, got {value!r}"
+        ) from None
     if array.shape != (3, 3) or not np.all(np.isfinite(array)):
-        raise InvalidParameterError(f"{name} must be a finite (3, 3) rotation matrix, got shape {array.shape}")
+        raise InvalidParameterError(
+            f"{name} must be a finite (3, 3) rotation matrix, got shape {array.shape}"
+        )
     if np.abs(array @ array.T - np.eye(3)).max() > _ORTHONORMAL_TOLERANCE or np.linalg.det(array) < 0.0:
         raise InvalidParameterError(
             f"{name} must be orthonormal with determinant +1 (within {_ORTHONORMAL_TOLERANCE}), got {array!r}"
@@ -154,14 +158,18 @@ class TabulatedOrientation:
         angles = np.array(half_angles, dtype=np.float64).reshape(-1)
         k = phases.shape[0]
         if k < 1 or not np.all(np.isfinite(phases)) or np.any(np.diff(phases) <= 0.0):
-            raise InvalidParameterError(f"phases must be K >= 1 finite, strictly increasing values, got {phases}")
+            raise InvalidParameterError(
+                f"phases must be K >= 1 finite, strictly increasing values, got {phases}"
+            )
         if phases[0] < 0.0 or phases[-1] > 1.0:
             raise InvalidParameterError(f"phases must lie in [0, 1], got {phases}")
         if stack.shape != (k, 3, 3):
             raise InvalidParameterError(f"rotations must have shape ({k}, 3, 3), got {stack.shape}")
         if angles.shape != (k,):
             raise InvalidParameterError(f"half_angles must have shape ({k},), got {angles.shape}")
-        self.rotations = np.ascontiguousarray([check_rotation(r, f"rotations[{i}]") for i, r in enumerate(stack)])
+        self.rotations = np.ascontiguousarray(
+            [check_rotation(r, f"rotations[{i}]") for i, r in enumerate(stack)]
+        )
         self.half_angles = np.array([_check_half_angle(a, f"half_angles[{i}]") for i, a in enumerate(angles)])
         self.phases = phases
         self.tool_axis = check_tool_axis(tool_axis)
@@ -178,8 +186,8 @@ class TabulatedOrientation:
         _tabulated_into(self.phases, self.rotations, self._steps, self.half_angles, 0.5, np.empty((3, 3)))
 
     def orientation_at(self, phase: float, rotation_out: np.ndarray) -> float:
-        """Write the rotation at ``phase`` (clamped; NaN: the first knot) into ``rotation_out`` (3, 3, float64,
-        C-contiguous); return the half-angle (rad)."""
+        """Write the rotation at ``phase`` (clamped; NaN: the first knot) into ``rotation_out`` (3, 3,
+        float64, C-contiguous); return the half-angle (rad)."""
         return _tabulated_into(
             self.phases, self.rotations, self._steps, self.half_angles, float(phase), rotation_out
         )

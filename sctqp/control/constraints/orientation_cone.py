@@ -203,7 +203,9 @@ class OrientationCone:
         axis = np.asarray(reference.tool_axis, dtype=np.float64)
         norm = float(np.linalg.norm(axis)) if axis.shape == (3,) else math.nan
         if not (math.isfinite(norm) and abs(norm - 1.0) < 1e-6):
-            raise InvalidParameterError(f"reference.tool_axis must be a unit (3,) vector, got {reference.tool_axis!r}")
+            raise InvalidParameterError(
+                f"reference.tool_axis must be a unit (3,) vector, got {reference.tool_axis!r}"
+            )
         half_angle = reference.orientation_at(0.0, self._reference_rotation)
         if not (math.isfinite(half_angle) and 0.0 < half_angle < math.pi):
             raise InvalidParameterError(f"reference half-angle must be in (0, pi) rad, got {half_angle!r}")
@@ -257,7 +259,9 @@ class OrientationCone:
             self.reference.rotation[:] = tick.rotation  # type: ignore[attr-defined]
             self._capture_pending = False
         try:
-            workspace[K_THETA] = self.reference.orientation_at(float(tick.query[PHASE]), self._reference_rotation)
+            workspace[K_THETA] = self.reference.orientation_at(
+                float(tick.query[PHASE]), self._reference_rotation
+            )
         except Exception:  # a failing reference: keep the last rotation and half-angle (never raise)
             pass
         cone_row_into(
