@@ -1,4 +1,5 @@
-"""Forward kinematics as casadi expressions, built from a RobotModel's pinocchio joint placements.
+"""Forward kinematics (position and rotation) as casadi expressions, built from a RobotModel's pinocchio
+joint placements.
 
 For exact (non-linearised) references of the tick problem (experiments/linearisation.py), never the control
 loop. casadi is an optional dependency (the ``reference`` extra); it is imported when a function is built.
@@ -13,7 +14,7 @@ import numpy as np
 from sctqp.errors import InvalidParameterError
 from sctqp.robot.model import RobotModel
 
-__all__ = ["frame_position_function"]
+__all__ = ["frame_pose_function", "frame_position_function"]
 
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
@@ -35,14 +36,8 @@ def _joint_kind(joint: Any) -> tuple[str, np.ndarray]:
     raise InvalidParameterError(f"casadi kinematics supports revolute and prismatic joints, got {name}")
 
 
-def frame_position_function(robot: RobotModel, frame: str | None = None) -> Any:
-    """A casadi Function p(positions): joint positions (nv,) (rad or m; a continuous joint's angle) to the
-    world position (3,) m of ``frame`` (default the end effector).
-
-    Raises:
-        InvalidParameterError: a joint that is neither revolute nor prismatic.
-        ModelLoadError: unknown frame.
-    """
+def _frame_expressions(robot: RobotModel, frame: str | None) -> tuple[Any, Any, Any]:
+    """(joint positions symbol (nv,), world position (3,), world rotation (3, 3)) of ``frame``, casadi SX."""
     import casadi as ca
 
     model = robot.model
@@ -69,4 +64,29 @@ def frame_position_function(robot: RobotModel, frame: str | None = None) -> Any:
     frame_data = model.frames[frame_id]
     parent = frame_data.parentJoint
     position = translations[parent] + rotations[parent] @ ca.DM(frame_data.placement.translation)
+    frame_rotation = rotations[parent] @ ca.DM(frame_data.placement.rotation)
+    return positions, position, frame_rotation
+
+
+def frame_position_function(robot: RobotModel, frame: str | None = None) -> Any:
+    """A casadi Function p(positions): joint positions (nv,) (rad or m; a continuous joint's angle) to the
+    world position (3,) m of ``frame`` (default the end effector).
+
+    Raises:
+        InvalidParameterError: a joint that is neither revolute nor prismatic.
+        ModelLoadError: unknown frame.
+    """
+    import casadi as ca
+
+    positions, position, _ = _frame_expressions(robot, frame)
     return ca.Function("frame_position", [positions], [position], ["positions"], ["p"])
+
+
+def frame_pose_function(robot: RobotModel, frame: str | None = None) -> Any:
+    """A casadi Function (p, R)(positions): joint positions (nv,) to the world position (3,) m and rotation
+    (3, 3) (world <- frame) of ``frame`` (default the end effector); raises as
+    :func:`frame_position_function`."""
+    import casadi as ca
+
+    positions, position, rotation = _frame_expressions(robot, frame)
+    return ca.Function("frame_pose", [positions], [position, rotation], ["positions"], ["p", "R"])
