@@ -1,6 +1,7 @@
 """How much motion freedom each treatment of the section constraint keeps, against an exact NLP (casadi).
 
-Usage: ``python experiments/linearisation.py [--states 10] [--directions 32]``.
+Usage: ``python experiments/linearisation.py [--states 10] [--directions 32] [--closed-loop S]
+[--orientation N] [--orientation-closed-loop S] [--orientation-only]``.
 Results: EXPERIMENTS.md.
 
 At tick states sampled from a kinematic closed loop (Panda and JACO2, the bundled learned cylinder, a random
@@ -21,6 +22,15 @@ Motion freedom: the area, in the section plane, of the next positions p(q + v ta
 from support points in ``directions`` directions (convex hull), relative to the NLP's. Also: the worst true
 level at the horizon over the support points (above 1: the treatment lets the next position leave the
 section), and the time to solve the tick (the controller's step for the rows; one clarabel / IPOPT solve).
+
+With ``--orientation N``: the orientation cone (10 degrees about the start orientation, the tool axis z) at N
+states of a 1 kHz loop whose user turns the tool axis against the cone's wall, two ways: ``cone_row`` (the
+controller's :class:`~sctqp.control.constraints.OrientationCone` row with its other rows) and ``nlp`` (the
+exact section and the exact cone z_ref . R(q + v tau) a >= cos theta). Orientation freedom: the area of the
+next tool axes z(q + v tau) reachable (tangent plane at z, support points, convex hull) relative to the
+NLP's; the worst angle beyond the cone at the horizon; the time per tick. With ``--orientation-closed-loop
+S``: each drives a kinematic loop at 100 Hz and 1 kHz for S s per angular user (max angle beyond the cone,
+worst level, NLP failures). ``--orientation-only`` skips the section treatments.
 """
 
 from __future__ import annotations
@@ -34,13 +44,21 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import linprog
 
-from sctqp.control import ControllerConfig, CylinderRowSettings, LinearVelocityMapping, SharedController
+from sctqp.control import (
+    AngularVelocityMapping,
+    ControllerConfig,
+    CylinderRowSettings,
+    LinearVelocityMapping,
+    SharedController,
+)
+from sctqp.control.constraints import OrientationCone
 from sctqp.control.oracles import solve_exact_conic
+from sctqp.control.orientation import FixedOrientation
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import load_example_demonstrations
 from sctqp.learning import KMP
 from sctqp.robot import RobotModel
-from sctqp.robot.casadi_kinematics import frame_position_function
+from sctqp.robot.casadi_kinematics import frame_pose_function
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim import users as scripted
 from sctqp.sim.loop import Observation
@@ -79,11 +97,12 @@ def sample_states(
 
 
 class ExactTick:
-    """The tick problem with the section constraint at the true next position, as an IPOPT NLP."""
+    """The tick problem with the section constraint at the true next position, and optionally the exact
+    orientation cone z_ref . R(q + v tau) a >= cos theta, as an IPOPT NLP."""
 
     def __init__(self, robot: RobotModel) -> None:
         self.robot = robot
-        self.position = frame_position_function(robot)
+        self.pose = frame_pose_function(robot)
         nv = robot.nv
         v = ca.SX.sym("v", nv)
         base = ca.SX.sym("base", nv)  # joint positions at the tick
@@ -94,30 +113,47 @@ class ExactTick:
         objective_g = ca.SX.sym("objective_g", nv)
         direction = ca.SX.sym("direction", 3)  # linear objective on the next position (support points)
         weight = ca.SX.sym("weight")  # 1: the tick's objective, 0: the support objective only
-        p_next = self.position(base + v * tau)
+        tool_axis = ca.SX.sym("tool_axis", 3)  # a, end-effector frame
+        reference_axis = ca.SX.sym("reference_axis", 3)  # z_ref, world
+        axis_direction = ca.SX.sym("axis_direction", 3)  # linear objective on the next tool axis
+        p_next, rotation_next = self.pose(base + v * tau)
+        z_next = rotation_next @ tool_axis
         y = lin @ (p_next - center)
-        objective = weight * (0.5 * ca.dot(v, objective_h @ v) + ca.dot(objective_g, v)) - ca.dot(
-            direction, p_next
+        objective = (
+            weight * (0.5 * ca.dot(v, objective_h @ v) + ca.dot(objective_g, v))
+            - ca.dot(direction, p_next)
+            - ca.dot(axis_direction, z_next)
         )
         parameters = ca.vertcat(
-            base, tau, ca.vec(lin), center, ca.vec(objective_h), objective_g, direction, weight
-        )
-        problem = {"x": v, "p": parameters, "f": objective, "g": ca.dot(y, y)}
+            base, tau, ca.vec(lin), center, ca.vec(objective_h), objective_g, direction, weight, tool_axis,
+            reference_axis, axis_direction,
+        )  # fmt: skip
+        constraints = ca.vertcat(ca.dot(y, y), ca.dot(reference_axis, z_next))
+        problem = {"x": v, "p": parameters, "f": objective, "g": constraints}
         options = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-10, "ipopt.sb": "yes"}
         self.solver = ca.nlpsol("exact_tick", "ipopt", problem, options)
 
-    def solve(self, q, problem, direction=None, weight=1.0):
-        """(v (nv,), status) of the exact tick (weight 1) or of a support point along ``direction`` (3,)."""
+    def solve(self, q, problem, direction=None, weight=1.0, cone=None, axis_direction=None):
+        """(v (nv,), status) of the exact tick (weight 1) or of a support point along ``direction`` (3,) of
+        the next position or ``axis_direction`` (3,) of the next tool axis; cone: (tool axis a (3,), z_ref
+        (3,), half-angle theta rad) for the exact orientation cone, None for none."""
         nv = self.robot.nv
         query = problem.query
         lin = np.asarray(query.whitening) @ np.asarray(query.basis).T
         direction = np.zeros(3) if direction is None else direction
+        axis_direction = np.zeros(3) if axis_direction is None else axis_direction
+        tool_axis, reference_axis, cos_half = (
+            (np.array([0.0, 0.0, 1.0]), np.zeros(3), -np.inf)
+            if cone is None
+            else (cone[0], cone[1], math.cos(cone[2]))
+        )
         parameters = np.concatenate([
             self.robot.joint_positions(q), [problem.horizon], lin.ravel(order="F"), np.asarray(query.center),
-            problem.H[:nv, :nv].ravel(order="F"), problem.g[:nv], direction, [weight],
+            problem.H[:nv, :nv].ravel(order="F"), problem.g[:nv], direction, [weight], tool_axis,
+            reference_axis, axis_direction,
         ])  # fmt: skip
         solution = self.solver(x0=np.zeros(nv), p=parameters, lbx=problem.l_box[:nv], ubx=problem.u_box[:nv],
-                               lbg=-np.inf, ubg=problem.chi**2)  # fmt: skip
+                               lbg=[-np.inf, cos_half], ubg=[problem.chi**2, np.inf])  # fmt: skip
         return np.array(solution["x"]).ravel(), self.solver.stats()["return_status"]
 
 
@@ -230,22 +266,223 @@ def closed_loop_exits(robot, cylinder, name, duration, exact) -> tuple[int, int,
     return exits, ticks, worst
 
 
+# ------------------------------------------------------------------ the orientation cone
+ORIENTATION_HALF_ANGLE = math.radians(10.0)
+ANGULAR_USERS = ("outward", "random", "bang_bang", "switching")
+
+
+class AngularUser:
+    """Angular-velocity commands (world frame) pushing the tool axis out of its cone (the users of
+    tests/test_orientation_cone.py): "outward" (away from z_ref plus a tangential part), "random" (uniform,
+    held 0.05 s), "bang_bang" (full deflection, outward 60 % of the time, every 5 ticks), "switching"
+    (outward, back, tangential, outward + tangential, 3 ticks each)."""
+
+    def __init__(self, kind: str, robot: RobotModel, reference: FixedOrientation, dt: float) -> None:
+        self.kind, self.robot, self.reference, self.dt = kind, robot, reference, dt
+        self.rng = np.random.default_rng(0)
+        self.held = np.zeros(3)
+        self.k = 0
+
+    def _outward(self, q) -> tuple[np.ndarray, np.ndarray]:
+        z = self.robot.kinematics(q)[1] @ self.reference.tool_axis
+        axis = np.cross(self.reference.rotation @ self.reference.tool_axis, z)
+        if np.linalg.norm(axis) < 1e-9:
+            axis = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        return axis, np.cross(z, axis)
+
+    def __call__(self, q) -> np.ndarray:
+        k, self.k = self.k, self.k + 1
+        if self.kind == "random":
+            if k % max(1, round(0.05 / self.dt)) == 0:
+                self.held = self.rng.uniform(-1.0, 1.0, 3)
+            return self.held
+        axis, tangential = self._outward(q)
+        if self.kind == "outward":
+            return axis + 0.5 * tangential
+        if self.kind == "bang_bang":
+            if k % 5 == 0:
+                outward = axis + np.sign(self.rng.uniform(-1.0, 1.0)) * tangential
+                self.held = outward if self.rng.uniform() < 0.6 else np.sign(self.rng.uniform(-1.0, 1.0, 3))
+            return self.held
+        return (axis, -axis, tangential, axis + tangential)[(k // 3) % 4]
+
+
+def orientation_controller(robot, cylinder, reference, dt) -> SharedController:
+    """The tick with the angular mapping, ngon8 rows (section held fixed) and the orientation cone."""
+    config = ControllerConfig(dt=dt, rows=ROW_TREATMENTS["ngon8"])
+    return SharedController(robot, cylinder, AngularVelocityMapping("world"), config,
+                            extra_blocks=[OrientationCone(reference)])  # fmt: skip
+
+
+def cone_angle(robot, q, reference) -> float:
+    """Angle (rad) between the tool axis at q and the reference axis."""
+    z = robot.kinematics(q)[1] @ reference.tool_axis
+    return math.acos(float(np.clip(z @ (reference.rotation @ reference.tool_axis), -1.0, 1.0)))
+
+
+def orientation_states(robot, cylinder, n_states) -> tuple[list[np.ndarray], FixedOrientation]:
+    """Configurations (nq,) every 0.1 s of a 1 kHz kinematic loop with the outward angular user, after the
+    first 0.5 s (the tool axis on the cone's wall), and the reference (the start orientation, 10 degrees)."""
+    q = solve_position_ik(robot, cylinder.centers[10], robot.q_home)
+    reference = FixedOrientation(robot.kinematics(q)[1], ORIENTATION_HALF_ANGLE)
+    controller = orientation_controller(robot, cylinder, reference, 0.001)
+    user = AngularUser("outward", robot, reference, 0.001)
+    states = []
+    for k in range(500 + n_states * 100):
+        t = k * 0.001
+        q = robot.integrate(q, controller.step(q, user(q), t, t).velocity, 0.001)
+        if k >= 500 and k % 100 == 99:
+            states.append(q.copy())
+    return states, reference
+
+
+def orientation_freedom(robot, cylinder, exact, n_states, n_directions) -> dict[str, dict[str, list[float]]]:
+    """Per treatment ("cone_row": the controller's rows, "nlp": exact section and cone): the area of the next
+    tool axes z(q + v tau) reachable (tangent plane at z, support points, convex hull) relative to the
+    NLP's, the worst angle beyond the cone at the horizon (rad) and the time per tick (s)."""
+    states, reference = orientation_states(robot, cylinder, n_states)
+    controller = orientation_controller(robot, cylinder, reference, 0.001)
+    z_ref = reference.rotation @ reference.tool_axis
+    cone = (reference.tool_axis, z_ref, reference.half_angle)
+    out = {name: {"ratio": [], "excess": [], "time": []} for name in ("cone_row", "nlp")}
+    for q in states:
+        controller.reset()
+        controller.step(q, np.zeros(3), 0.0, 0.0)
+        problem = controller.tick_problem()
+        start = time.perf_counter()
+        for _ in range(20):
+            controller.step(q, np.array([0.5, 0.5, 0.0]), 0.0, 0.0)
+        out["cone_row"]["time"].append((time.perf_counter() - start) / 20)
+        start = time.perf_counter()
+        exact.solve(q, problem, cone=cone)
+        out["nlp"]["time"].append(time.perf_counter() - start)
+        _, rotation, jacobian = robot.kinematics(q)
+        z = rotation @ reference.tool_axis
+        e1 = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(z, e1)
+        tau = problem.horizon
+        nv = robot.nv
+        rows, active = problem.C[:, :nv], problem.u < 1e12
+        bounds = list(zip(problem.l_box[:nv], problem.u_box[:nv], strict=True))
+        areas = {}
+        for name in ("cone_row", "nlp"):
+            points, excess = [], []
+            for angle in np.linspace(0.0, 2.0 * math.pi, n_directions, endpoint=False):
+                t = math.cos(angle) * e1 + math.sin(angle) * e2
+                if name == "nlp":
+                    v, status = exact.solve(q, problem, weight=0.0, cone=cone, axis_direction=t)
+                    if status != "Solve_Succeeded":
+                        continue
+                else:
+                    c = -(np.cross(z, t) @ jacobian[3:]) * tau  # max t . (J_w v x z) tau
+                    result = linprog(
+                        c, A_ub=rows[active], b_ub=problem.u[active], bounds=bounds, method="highs"
+                    )
+                    if not result.success:
+                        continue
+                    v = result.x
+                q_next = robot.integrate(q, v, tau)
+                z_next = robot.kinematics(q_next)[1] @ reference.tool_axis
+                points.append((e1 @ z_next, e2 @ z_next))
+                excess.append(cone_angle(robot, q_next, reference) - reference.half_angle)
+            areas[name] = hull_area(np.array(points))
+            out[name]["excess"].append(max(excess) if excess else math.nan)
+        for name in ("cone_row", "nlp"):
+            out[name]["ratio"].append(areas[name] / areas["nlp"])
+    return out
+
+
+def orientation_closed_loop(robot, cylinder, exact, name, kind, dt, duration) -> tuple[float, float, int]:
+    """(max angle beyond the cone (rad), worst level, NLP failures) of a kinematic loop at period dt under
+    the angular user ``kind``; "nlp" replaces the controller's answer by the exact tick's (v = 0 on a
+    failure)."""
+    q = solve_position_ik(robot, cylinder.centers[10], robot.q_home)
+    reference = FixedOrientation(robot.kinematics(q)[1], ORIENTATION_HALF_ANGLE)
+    controller = orientation_controller(robot, cylinder, reference, dt)
+    cone = (reference.tool_axis, reference.rotation @ reference.tool_axis, reference.half_angle)
+    user = AngularUser(kind, robot, reference, dt)
+    worst_excess, worst_level, failures = -math.inf, 0.0, 0
+    for k in range(round(duration / dt)):
+        t = k * dt
+        v = controller.step(q, user(q), t, t).velocity
+        if name == "nlp" and controller.last_query is not None:
+            v, status = exact.solve(q, controller.tick_problem(), cone=cone)
+            if status != "Solve_Succeeded":
+                v, failures = np.zeros(robot.nv), failures + 1
+        q = robot.integrate(q, v, dt)
+        worst_excess = max(worst_excess, cone_angle(robot, q, reference) - reference.half_angle)
+        worst_level = max(worst_level, cylinder.locate(robot.kinematics(q)[0]).level)
+    return worst_excess, worst_level, failures
+
+
+def orientation_report(robot, arm_name, cylinder, exact, args) -> tuple[list[str], list[str]]:
+    """Table lines of the orientation cone: (freedom, horizon excess, time), (closed loops)."""
+    freedom, loops = [], []
+    results = orientation_freedom(robot, cylinder, exact, args.orientation, args.directions)
+    for name, result in results.items():
+        r = np.array(result["ratio"])
+        excess = math.degrees(max(result["excess"]))
+        tick_us = np.median(result["time"]) * 1e6
+        freedom.append(
+            f"| {arm_name} | {name} | {np.median(r):.3f} ({r.min():.3f}) | {excess:.4f} | {tick_us:.0f} |"
+        )
+    if args.orientation_closed_loop > 0.0:
+        for dt in (0.01, 0.001):
+            for name in ("cone_row", "nlp"):
+                for kind in ANGULAR_USERS:
+                    excess, level, failures = orientation_closed_loop(
+                        robot, cylinder, exact, name, kind, dt, args.orientation_closed_loop
+                    )
+                    cells = [arm_name, f"{round(1 / dt)} Hz", name, kind, f"{math.degrees(excess):.4f}",
+                             f"{level:.4f}", str(failures)]  # fmt: skip
+                    loops.append("| " + " | ".join(cells) + " |")
+    return freedom, loops
+
+
+def print_orientation(freedom: list[str], loops: list[str]) -> None:
+    print()
+    print("| arm | orientation cone | axis area / exact: median (min) | worst angle beyond the cone at the "
+          "horizon (deg) | time per tick (us) |")  # fmt: skip
+    print("| --- | --- | --- | --- | --- |")
+    print("\n".join(freedom))
+    if loops:
+        print()
+        print("| arm | rate | orientation cone | angular user | max angle beyond the cone (deg) | worst "
+              "level | NLP failures |")  # fmt: skip
+        print("| --- | --- | --- | --- | --- | --- | --- |")
+        print("\n".join(loops))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--states", type=int, default=10)
     parser.add_argument("--directions", type=int, default=32)
     parser.add_argument("--closed-loop", type=float, default=0.0, help="s per adversarial user (0: skip)")
+    parser.add_argument(
+        "--orientation", type=int, default=0, help="states for the orientation cone (0: skip)"
+    )
+    parser.add_argument("--orientation-closed-loop", type=float, default=0.0, help="s per angular user")
+    parser.add_argument("--orientation-only", action="store_true", help="skip the section treatments")
     args = parser.parse_args()
     cylinder = GeneralizedCylinder.from_kmp(
         KMP.fit(load_example_demonstrations(), rng=np.random.default_rng(0))
     )
     names = [*ROW_TREATMENTS, "cone", "nlp"]
+    orientation_lines: tuple[list[str], list[str]] = ([], [])
     print("| arm | treatment | area / exact: median (min) | worst true level at the horizon |", end="")
     print(" time per tick (us) |")
     print("| --- | --- | --- | --- | --- |")
     for arm_name in ("panda", "jaco2"):
         robot = getattr(RobotModel, arm_name)()
         exact = ExactTick(robot)
+        if args.orientation > 0:
+            lines = orientation_report(robot, arm_name, cylinder, exact, args)
+            orientation_lines[0].extend(lines[0])
+            orientation_lines[1].extend(lines[1])
+        if args.orientation_only:
+            continue
         controllers = {
             name: SharedController(
                 robot, cylinder, LinearVelocityMapping("world"), ControllerConfig(rows=rows)
@@ -303,6 +540,8 @@ def main() -> None:
                 exits, ticks, worst = closed_loop_exits(robot, cylinder, name, args.closed_loop, exact)
                 print(f"| {arm_name} | {name} | closed loop: {exits} of {ticks} ticks outside | worst level "
                       f"{worst:.4f} |")  # fmt: skip
+    if args.orientation > 0:
+        print_orientation(*orientation_lines)
 
 
 if __name__ == "__main__":
