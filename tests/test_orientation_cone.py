@@ -236,6 +236,42 @@ def test_cone_row_is_the_angle_rate_toward_the_reference() -> None:
     assert rows[0] @ v == pytest.approx(rate, rel=1e-5)
 
 
+def test_cone_row_includes_the_reference_turning_along_the_tube(panda, analytic_cylinder) -> None:
+    """With a phase-varying reference the row is the full first-order rate of the angle: the tool turning
+    and the reference turning as the end effector moves along the tube (finite difference along random v)."""
+    q = _start(panda, analytic_cylinder, 60)
+    start = Rotation.from_matrix(panda.kinematics(q)[1])
+    knots = [Rotation.from_rotvec([0.0, 0.3, 0.0]) * start, Rotation.from_rotvec([0.4, -0.2, 0.0]) * start]
+    reference = TabulatedOrientation([0.0, 1.0], [r.as_matrix() for r in knots], [0.5, 0.5])
+    cone = OrientationCone(reference)
+    controller = SharedController(panda, analytic_cylinder, LinearVelocityMapping("world"),
+                                  extra_blocks=[cone])  # fmt: skip
+    controller.step(q, np.zeros(3), 0.0, 0.0)
+    row = controller.qp.C[-1, : panda.nv].copy()
+    phase = controller.last_query.phase
+
+    def angle(v, h):
+        q_next = panda.integrate(q, v, h)
+        p, rotation, _ = panda.kinematics(q_next)
+        out = np.eye(3)
+        reference.orientation_at(analytic_cylinder.locate(p, phase).phase, out)
+        return _cone_angle(rotation, out)
+
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        v = rng.normal(size=panda.nv) * 0.3
+        h = 1e-6
+        rate = (angle(v, h) - angle(v, -h)) / (2.0 * h)
+        assert row @ v == pytest.approx(rate, rel=2e-2, abs=1e-4)
+    # without the reference's term the rate would be off: the term is not negligible here
+    jacobian = panda.kinematics(q)[2]
+    z, out = panda.kinematics(q)[1] @ TOOL, np.eye(3)
+    reference.orientation_at(phase, out)
+    n = np.cross(z, out @ TOOL)
+    n /= np.linalg.norm(n)
+    assert np.abs(row + n @ jacobian[3:]).max() > 0.05
+
+
 def test_cone_row_recovers_at_the_floor_outside_and_is_soft() -> None:
     cone, tick, _rows, slack, upper = _bound_cone(FixedOrientation(np.eye(3), HALF_ANGLE), recovery_speed=0.2)
     tick.rotation = Rotation.from_rotvec([0.0, 0.5, 0.0]).as_matrix()

@@ -4,18 +4,20 @@
 
 With a the tool axis (end-effector frame, the reference's ``tool_axis``), z = R a the tool axis and
 z_ref = R_ref(s) a the reference axis at the end effector's phase s, theta(s) the reference's half-angle and
-phi = angle(z, z_ref), one row on the angular velocity w = J_w v (rad/s):
+phi = angle(z, z_ref), one row on v through the angular velocity w = J_w v (rad/s) and, for a reference
+that varies with the phase, the linear velocity J_p v:
 
-    -n . J_w v <= gain (theta - phi) + min(e . z_ref_dot, 0) - phi2 / dt
+    -(n . J_w v + (e . dz_ref/ds) (ds/dp . J_p v)) <= gain (theta - phi) - phi2 / dt
 
-where n = (z x z_ref) / |z x z_ref| (turning about n brings z toward z_ref: dphi/dt = -n . w),
-e = (z - (z . z_ref) z_ref) / |z x z_ref| (the direction from z_ref toward z), z_ref_dot the reference axis'
-velocity (difference of the last two ticks; only a reference moving away tightens the row) and
-phi2 = d^2 / (2 tan phi) (phi < pi / 2) the second-order growth of phi for a tangential turn of angle d, with
-d = |z - z_prev| of the last tick (at most theta / 2). ``gain`` (1/s, at most 1 / dt: the discrete
-phi(t + dt) <= theta) sets how fast the axis may approach the wall.
+n = (z x z_ref) / |z x z_ref| (turning about n brings z toward z_ref: dphi/dt = -n . w);
+e = (z - (z . z_ref) z_ref) / |z x z_ref| (from z_ref toward z), dz_ref/ds a forward difference of the
+reference over a phase step of 1e-4, ds/dp = t (s_i+1 - s_i) / (t . (m_i+1 - m_i)) the phase gradient on the
+located segment (zero outside the span): moving along the tube turns the reference, and that is in the row
+at first order. phi2 = d^2 / (2 tan phi) (phi < pi / 2) is the second-order growth of phi for a tangential
+turn of angle d, with d = |z - z_prev| of the last tick (at most theta / 2). ``gain`` (1/s, at most 1 / dt:
+the discrete phi(t + dt) <= theta) sets how fast the axis may approach the wall.
 
-Hard while v = 0 meets it (upper >= 0: inside the cone, reference not moving away); otherwise soft through
+Hard while v = 0 meets it (upper >= 0: inside the cone); otherwise soft through
 the shared slack with a recovery floor: the upper bound is at least -``recovery_speed`` (rad/s), so the
 return is never asked faster than that, and the slack keeps the QP feasible when the joint limits prevent
 it. z aligned with z_ref (|z x z_ref| < 1e-9, phi < theta): the row is off (zero row, ``PAD_UPPER``). z
@@ -33,32 +35,59 @@ import numpy as np
 from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext
 from sctqp.control.orientation import FixedOrientation
 from sctqp.control.protocols import OrientationReference
-from sctqp.cylinder.section_query import PHASE
+from sctqp.cylinder.section_query import INDEX, PHASE, REGION, REGION_INSIDE_SPAN, T_CENTER, T_PHASE, TANGENT
 from sctqp.errors import InvalidParameterError
 
 __all__ = ["OrientationCone"]
 
-# kernel parameters and state (float64 vector): gain, recovery, theta, dt, then the previous z_ref and z
+# kernel parameters and state (float64 vector): gain, recovery, theta, dt, then the previous z
 K_GAIN, K_RECOVERY, K_THETA, K_DT = 0, 1, 2, 3
-K_HAVE_PREVIOUS, K_PREVIOUS_REF, K_PREVIOUS_Z = 4, 5, 8
+K_HAVE_PREVIOUS, K_PREVIOUS_Z = 4, 8
 # outputs: angle phi (rad), excess max(phi - theta, 0), softened (1/0)
 K_ANGLE, K_EXCESS, K_SOFT = 11, 12, 13
 WORKSPACE_SIZE = 16
 _ALIGNED = 1e-9  # |z x z_ref| below this: aligned or anti-parallel
+_PHASE_STEP = 1e-4  # phase step of the reference's derivative along the phase (a forward difference)
+
+
+@numba.njit(cache=True)
+def _phase_gradient(table: np.ndarray, query: np.ndarray) -> tuple[float, float, float]:
+    """ds/dp (3,) 1/m at the located point: t (s_i+1 - s_i) / (t . (m_i+1 - m_i)) on the located segment
+    (the directrix's first order), zero outside the span or where the segment does not advance along t."""
+    i = int(query[INDEX])
+    if query[REGION] != REGION_INSIDE_SPAN or i < 0 or i + 1 >= table.shape[0]:
+        return 0.0, 0.0, 0.0
+    tx, ty, tz = query[TANGENT], query[TANGENT + 1], query[TANGENT + 2]
+    c = T_CENTER
+    along = (
+        tx * (table[i + 1, c] - table[i, c])
+        + ty * (table[i + 1, c + 1] - table[i, c + 1])
+        + tz * (table[i + 1, c + 2] - table[i, c + 2])
+    )
+    if not along > 1e-12:
+        return 0.0, 0.0, 0.0
+    k = (table[i + 1, T_PHASE] - table[i, T_PHASE]) / along
+    return k * tx, k * ty, k * tz
 
 
 @numba.njit(cache=True)
 def cone_row_into(
     rotation: np.ndarray,
     reference: np.ndarray,
+    reference_ahead: np.ndarray,
+    phase_step: float,
     tool_axis: np.ndarray,
     jacobian: np.ndarray,
+    table: np.ndarray,
+    query: np.ndarray,
     workspace: np.ndarray,
     row: np.ndarray,
     slack: np.ndarray,
     upper: np.ndarray,
 ) -> None:
-    """Write the cone row (module docstring) into row (nv,), slack (1,), upper (1,); state in workspace."""
+    """Write the cone row (module docstring) into row (nv,), slack (1,), upper (1,); state in workspace.
+
+    reference_ahead: the reference rotation at phase + phase_step (phase_step 0: a constant reference)."""
     ax, ay, az = tool_axis[0], tool_axis[1], tool_axis[2]
     zx = rotation[0, 0] * ax + rotation[0, 1] * ay + rotation[0, 2] * az
     zy = rotation[1, 0] * ax + rotation[1, 1] * ay + rotation[1, 2] * az
@@ -72,14 +101,11 @@ def cone_row_into(
     phi = math.atan2(s, c)
     theta = workspace[K_THETA]
     dt = workspace[K_DT]
-    # reference velocity and the last tick's turn of z (before the state is overwritten)
+    # the last tick's turn of z (before the state is overwritten)
     have_previous = workspace[K_HAVE_PREVIOUS] != 0.0
-    p = K_PREVIOUS_REF
-    dref_x, dref_y, dref_z = rx - workspace[p], ry - workspace[p + 1], rz - workspace[p + 2]
     p = K_PREVIOUS_Z
     dzx, dzy, dzz = zx - workspace[p], zy - workspace[p + 1], zz - workspace[p + 2]
-    workspace[K_PREVIOUS_REF], workspace[K_PREVIOUS_REF + 1], workspace[K_PREVIOUS_REF + 2] = rx, ry, rz
-    workspace[K_PREVIOUS_Z], workspace[K_PREVIOUS_Z + 1], workspace[K_PREVIOUS_Z + 2] = zx, zy, zz
+    workspace[p], workspace[p + 1], workspace[p + 2] = zx, zy, zz
     workspace[K_HAVE_PREVIOUS] = 1.0
     workspace[K_ANGLE] = phi
     workspace[K_EXCESS] = phi - theta if phi > theta else 0.0
@@ -89,15 +115,18 @@ def cone_row_into(
         upper[0] = math.nan
         slack[0] = 0.0
         return
-    feed = 0.0
+    follow = 0.0  # e . dz_ref/ds: the angle's decrease per unit phase as the reference moves on
     if s > _ALIGNED:
         inv = 1.0 / s
-        ex, ey, ez = (zx - c * rx) * inv, (zy - c * ry) * inv, (zz - c * rz) * inv
         nx, ny, nz = nx * inv, ny * inv, nz * inv
-        if have_previous and dt > 0.0:
-            feed = (ex * dref_x + ey * dref_y + ez * dref_z) / dt
-            if feed > 0.0:
-                feed = 0.0  # a reference coming toward z does not loosen the row
+        if phase_step != 0.0:
+            ex, ey, ez = (zx - c * rx) * inv, (zy - c * ry) * inv, (zz - c * rz) * inv
+            bx = reference_ahead[0, 0] * ax + reference_ahead[0, 1] * ay + reference_ahead[0, 2] * az
+            by = reference_ahead[1, 0] * ax + reference_ahead[1, 1] * ay + reference_ahead[1, 2] * az
+            bz = reference_ahead[2, 0] * ax + reference_ahead[2, 1] * ay + reference_ahead[2, 2] * az
+            follow = (ex * (bx - rx) + ey * (by - ry) + ez * (bz - rz)) / phase_step
+            if not math.isfinite(follow):
+                follow = 0.0
     elif c < 0.0:  # anti-parallel: any axis perpendicular to z
         bx, by, bz = 0.0, 0.0, 0.0
         if abs(zx) <= abs(zy) and abs(zx) <= abs(zz):
@@ -123,7 +152,7 @@ def cone_row_into(
         if second > 0.5 * theta:
             second = 0.5 * theta
         second /= dt
-    bound = workspace[K_GAIN] * (theta - phi) + feed - second
+    bound = workspace[K_GAIN] * (theta - phi) - second
     if bound >= 0.0:
         slack[0] = 0.0
         workspace[K_SOFT] = 0.0
@@ -133,8 +162,14 @@ def cone_row_into(
         slack[0] = -1.0
         workspace[K_SOFT] = 1.0
     upper[0] = bound
+    gx, gy, gz = 0.0, 0.0, 0.0
+    if follow != 0.0:
+        gx, gy, gz = _phase_gradient(table, query)
+        gx, gy, gz = follow * gx, follow * gy, follow * gz
     for j in range(row.shape[0]):
-        row[j] = -(nx * jacobian[3, j] + ny * jacobian[4, j] + nz * jacobian[5, j])
+        angular = nx * jacobian[3, j] + ny * jacobian[4, j] + nz * jacobian[5, j]
+        linear = gx * jacobian[0, j] + gy * jacobian[1, j] + gz * jacobian[2, j]
+        row[j] = -(angular + linear)
 
 
 def _positive(value: object, name: str, unit: str) -> float:
@@ -184,6 +219,9 @@ class OrientationCone:
         self._workspace = np.zeros(WORKSPACE_SIZE)
         self._workspace[K_RECOVERY] = self.recovery_speed
         self._reference_rotation = np.eye(3)
+        self._reference_ahead = np.eye(3)  # the reference a small phase step ahead (its phase derivative)
+        self._varying = True
+        self._no_table = np.zeros((0, 1))  # the section table when the tick has no cylinder
         self._tool_axis = np.zeros(3)
         self.set_reference(reference)
         self.max_excess = 0.0
@@ -210,6 +248,7 @@ class OrientationCone:
         if not (math.isfinite(half_angle) and 0.0 < half_angle < math.pi):
             raise InvalidParameterError(f"reference half-angle must be in (0, pi) rad, got {half_angle!r}")
         self.reference = reference
+        self._varying = not isinstance(reference, FixedOrientation)
         self._tool_axis[:] = axis
         self._workspace[K_HAVE_PREVIOUS] = 0.0
         self._workspace[K_THETA] = half_angle
@@ -258,15 +297,20 @@ class OrientationCone:
         if self._capture_pending:
             self.reference.rotation[:] = tick.rotation  # type: ignore[attr-defined]
             self._capture_pending = False
+        phase = float(tick.query[PHASE])
+        step = 0.0
         try:
-            workspace[K_THETA] = self.reference.orientation_at(
-                float(tick.query[PHASE]), self._reference_rotation
-            )
+            workspace[K_THETA] = self.reference.orientation_at(phase, self._reference_rotation)
+            if self._varying:
+                step = _PHASE_STEP if phase + _PHASE_STEP <= 1.0 else -_PHASE_STEP
+                self.reference.orientation_at(phase + step, self._reference_ahead)
         except Exception:  # a failing reference: keep the last rotation and half-angle (never raise)
-            pass
+            step = 0.0
+        cylinder = tick.cylinder
+        table = cylinder.section_table if cylinder is not None else self._no_table
         cone_row_into(
-            tick.rotation, self._reference_rotation, self._tool_axis, tick.jacobian, workspace,
-            self._row, views.slack, views.upper,
+            tick.rotation, self._reference_rotation, self._reference_ahead, step, self._tool_axis,
+            tick.jacobian, table, tick.query, workspace, self._row, views.slack, views.upper,
         )  # fmt: skip
         excess = workspace[K_EXCESS]
         if excess > self.max_excess:
