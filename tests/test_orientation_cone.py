@@ -237,12 +237,13 @@ def test_cone_row_is_the_angle_rate_toward_the_reference() -> None:
 
 
 def test_cone_row_includes_the_reference_turning_along_the_tube(panda, analytic_cylinder) -> None:
-    """With a phase-varying reference the row is the full first-order rate of the angle: the tool turning
-    and the reference turning as the end effector moves along the tube (finite difference along random v)."""
+    """With a phase-varying reference the row is the full first-order rate of phi - theta: the tool turning,
+    the reference turning and the half-angle changing as the end effector moves along the tube (finite
+    difference along random v)."""
     q = _start(panda, analytic_cylinder, 60)
     start = Rotation.from_matrix(panda.kinematics(q)[1])
     knots = [Rotation.from_rotvec([0.0, 0.3, 0.0]) * start, Rotation.from_rotvec([0.4, -0.2, 0.0]) * start]
-    reference = TabulatedOrientation([0.0, 1.0], [r.as_matrix() for r in knots], [0.5, 0.5])
+    reference = TabulatedOrientation([0.0, 1.0], [r.as_matrix() for r in knots], [0.4, 0.6])
     cone = OrientationCone(reference)
     controller = SharedController(panda, analytic_cylinder, LinearVelocityMapping("world"),
                                   extra_blocks=[cone])  # fmt: skip
@@ -250,12 +251,12 @@ def test_cone_row_includes_the_reference_turning_along_the_tube(panda, analytic_
     row = controller.qp.C[-1, : panda.nv].copy()
     phase = controller.last_query.phase
 
-    def angle(v, h):
+    def angle(v, h):  # phi - theta at q + v h
         q_next = panda.integrate(q, v, h)
         p, rotation, _ = panda.kinematics(q_next)
         out = np.eye(3)
-        reference.orientation_at(analytic_cylinder.locate(p, phase).phase, out)
-        return _cone_angle(rotation, out)
+        half_angle = reference.orientation_at(analytic_cylinder.locate(p, phase).phase, out)
+        return _cone_angle(rotation, out) - half_angle
 
     rng = np.random.default_rng(4)
     for _ in range(5):

@@ -7,15 +7,16 @@ z_ref = R_ref(s) a the reference axis at the end effector's phase s, theta(s) th
 phi = angle(z, z_ref), one row on v through the angular velocity w = J_w v (rad/s) and, for a reference
 that varies with the phase, the linear velocity J_p v:
 
-    -(n . J_w v + (e . dz_ref/ds) (ds/dp . J_p v)) <= gain (theta - phi) - phi2 / dt
+    -(n . J_w v + (e . dz_ref/ds + dtheta/ds) (ds/dp . J_p v)) <= gain (theta - phi) - phi2 / dt
 
 n = (z x z_ref) / |z x z_ref| (turning about n brings z toward z_ref: dphi/dt = -n . w);
-e = (z - (z . z_ref) z_ref) / |z x z_ref| (from z_ref toward z), dz_ref/ds a forward difference of the
-reference over a phase step of 1e-4, ds/dp = t (s_i+1 - s_i) / (t . (m_i+1 - m_i)) the phase gradient on the
-located segment (zero outside the span): moving along the tube turns the reference, and that is in the row
-at first order. phi2 = d^2 / (2 tan phi) (phi < pi / 2) is the second-order growth of phi for a tangential
-turn of angle d, with d = |z - z_prev| of the last tick (at most theta / 2). ``gain`` (1/s, at most 1 / dt:
-the discrete phi(t + dt) <= theta) sets how fast the axis may approach the wall.
+e = (z - (z . z_ref) z_ref) / |z x z_ref| (from z_ref toward z); dz_ref/ds and dtheta/ds: forward
+differences of the reference over a phase step of 1e-4; ds/dp = t (s_i+1 - s_i) / (t . (m_i+1 - m_i)): the
+phase gradient on the located segment (zero outside the span). So moving along the tube, which turns the
+reference and changes the half-angle, is in the row at first order. phi2 = d^2 / (2 tan phi) (phi < pi / 2)
+is the second-order growth of phi for a tangential turn of angle d, with d = |z - z_prev| of the last tick
+(at most theta / 2). ``gain`` (1/s, at most 1 / dt: the discrete phi(t + dt) <= theta) sets how fast the
+axis may approach the wall.
 
 Hard while v = 0 meets it (upper >= 0: inside the cone); otherwise soft through
 the shared slack with a recovery floor: the upper bound is at least -``recovery_speed`` (rad/s), so the
@@ -75,6 +76,7 @@ def cone_row_into(
     rotation: np.ndarray,
     reference: np.ndarray,
     reference_ahead: np.ndarray,
+    half_angle_ahead: float,
     phase_step: float,
     tool_axis: np.ndarray,
     jacobian: np.ndarray,
@@ -87,7 +89,8 @@ def cone_row_into(
 ) -> None:
     """Write the cone row (module docstring) into row (nv,), slack (1,), upper (1,); state in workspace.
 
-    reference_ahead: the reference rotation at phase + phase_step (phase_step 0: a constant reference)."""
+    reference_ahead, half_angle_ahead: the reference rotation and half-angle at phase + phase_step (phase_step
+    0: a constant reference)."""
     ax, ay, az = tool_axis[0], tool_axis[1], tool_axis[2]
     zx = rotation[0, 0] * ax + rotation[0, 1] * ay + rotation[0, 2] * az
     zy = rotation[1, 0] * ax + rotation[1, 1] * ay + rotation[1, 2] * az
@@ -115,7 +118,7 @@ def cone_row_into(
         upper[0] = math.nan
         slack[0] = 0.0
         return
-    follow = 0.0  # e . dz_ref/ds: the angle's decrease per unit phase as the reference moves on
+    follow = 0.0  # e . dz_ref/ds + dtheta/ds: the margin theta - phi gained per unit phase
     if s > _ALIGNED:
         inv = 1.0 / s
         nx, ny, nz = nx * inv, ny * inv, nz * inv
@@ -124,7 +127,9 @@ def cone_row_into(
             bx = reference_ahead[0, 0] * ax + reference_ahead[0, 1] * ay + reference_ahead[0, 2] * az
             by = reference_ahead[1, 0] * ax + reference_ahead[1, 1] * ay + reference_ahead[1, 2] * az
             bz = reference_ahead[2, 0] * ax + reference_ahead[2, 1] * ay + reference_ahead[2, 2] * az
-            follow = (ex * (bx - rx) + ey * (by - ry) + ez * (bz - rz)) / phase_step
+            follow = (
+                ex * (bx - rx) + ey * (by - ry) + ez * (bz - rz) + half_angle_ahead - theta
+            ) / phase_step
             if not math.isfinite(follow):
                 follow = 0.0
     elif c < 0.0:  # anti-parallel: any axis perpendicular to z
@@ -299,18 +304,19 @@ class OrientationCone:
             self._capture_pending = False
         phase = float(tick.query[PHASE])
         step = 0.0
+        half_angle_ahead = 0.0
         try:
             workspace[K_THETA] = self.reference.orientation_at(phase, self._reference_rotation)
             if self._varying:
                 step = _PHASE_STEP if phase + _PHASE_STEP <= 1.0 else -_PHASE_STEP
-                self.reference.orientation_at(phase + step, self._reference_ahead)
+                half_angle_ahead = self.reference.orientation_at(phase + step, self._reference_ahead)
         except Exception:  # a failing reference: keep the last rotation and half-angle (never raise)
             step = 0.0
         cylinder = tick.cylinder
         table = cylinder.section_table if cylinder is not None else self._no_table
         cone_row_into(
-            tick.rotation, self._reference_rotation, self._reference_ahead, step, self._tool_axis,
-            tick.jacobian, table, tick.query, workspace, self._row, views.slack, views.upper,
+            tick.rotation, self._reference_rotation, self._reference_ahead, half_angle_ahead, step,
+            self._tool_axis, tick.jacobian, table, tick.query, workspace, self._row, views.slack, views.upper,
         )  # fmt: skip
         excess = workspace[K_EXCESS]
         if excess > self.max_excess:
