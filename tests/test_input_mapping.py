@@ -165,3 +165,35 @@ def test_rotation_log_matches_scipy_including_near_pi() -> None:
 def test_invalid_parameters_raise(kwargs: dict) -> None:
     with pytest.raises(InvalidParameterError):
         LinearVelocityMapping(**kwargs)
+
+
+def test_track_mode_feeds_the_reference_rate_forward() -> None:
+    """The reference turning at 0.8 rad per unit phase, the phase advancing 0.5 per second: on the
+    reference, the tracked angular velocity is the reference's own, 0.4 rad/s about z; a reset forgets it."""
+    from sctqp.control.orientation import TabulatedOrientation
+
+    reference = TabulatedOrientation(
+        [0.0, 1.0], [np.eye(3), Rotation.from_rotvec([0.0, 0.0, 0.8]).as_matrix()], [0.2, 0.2]
+    )
+    mapping = LinearVelocityMapping(
+        "world", orientation="track", orientation_reference=reference, max_angular_speed=10.0
+    )
+    linear, angular = np.zeros(3), np.zeros(3)
+    on_reference = np.eye(3)
+    for k in range(5):
+        now, phase = 0.01 * k, 0.1 + 0.005 * k
+        on_reference = Rotation.from_rotvec([0.0, 0.0, 0.8 * phase]).as_matrix()
+        mapping.desired_twist(np.zeros(3), now, now, on_reference, None, None, linear, angular, phase)
+        expected = [0.0, 0.0, 0.4] if k > 0 else [0.0, 0.0, 0.0]
+        np.testing.assert_allclose(angular, expected, atol=1e-9)
+    mapping.reset()
+    mapping.desired_twist(np.zeros(3), 0.05, 0.05, on_reference, None, None, linear, angular, 0.12)
+    np.testing.assert_allclose(angular, 0.0, atol=1e-9)
+    without = LinearVelocityMapping(
+        "world", orientation="track", orientation_reference=reference, orientation_feedforward=False
+    )
+    for k in range(3):
+        now, phase = 0.01 * k, 0.1 + 0.005 * k
+        rotation = Rotation.from_rotvec([0.0, 0.0, 0.8 * phase]).as_matrix()
+        without.desired_twist(np.zeros(3), now, now, rotation, None, None, linear, angular, phase)
+        np.testing.assert_allclose(angular, 0.0, atol=1e-9)
