@@ -1,8 +1,9 @@
 """Orientation tracking and the orientation cone: references, the cone row, closed loops under adversarial
-users (pinocchio kinematic loop at 100 Hz and 1 kHz, MuJoCo Panda at 1 kHz), degenerate inputs.
+users (pinocchio kinematic loop and MuJoCo Panda, 100 Hz and 1 kHz), degenerate inputs.
 
-Stated bound: the tool axis never leaves its cone by more than CONE_TOLERANCE (the issue asks for 1 degree;
-the runs here stay below 0.01 degree kinematically, docs/design.md "Orientation cone" has the figures).
+Stated bounds on the angle beyond the cone (the issue asks for at most 1 degree): KINEMATIC_CONE_TOLERANCE
+(0.01 degree) in the kinematic loops, MUJOCO_CONE_TOLERANCE (0.1 degree) in MuJoCo; docs/design.md
+"Orientation cone" has the figures.
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ from sctqp.sim import MujocoArm
 from sctqp.sim import users as scripted
 from sctqp.sim.loop import ClosedLoop, Observation
 
-CONE_TOLERANCE = math.radians(1.0)
-KINEMATIC_CONE_TOLERANCE = math.radians(0.05)  # what the kinematic loops are held to (well under 1 degree)
+MUJOCO_CONE_TOLERANCE = math.radians(0.1)  # the simulated servo's lag included (0.022 measured)
+KINEMATIC_CONE_TOLERANCE = math.radians(0.01)  # what the kinematic loops are held to (0.002 measured)
 HALF_ANGLE = math.radians(10.0)
 TOOL = np.array([0.0, 0.0, 1.0])
 RATES = {"100 Hz": 0.01, "1 kHz": 0.001}
@@ -397,7 +398,7 @@ def test_translation_users_keep_the_tool_in_its_cone(
 
 
 def test_tracking_converges_with_a_zero_rotation_input(panda, analytic_cylinder) -> None:
-    """From 20 degrees off, tracking (gain 2 / s, 0.5 rad/s at most) reaches the reference within 0.5 degree
+    """From 20 degrees off, tracking (gain 2 / s, 0.5 rad/s at most) reaches the reference within 0.2 degree
     in 3 s; the cone (10 degrees) brings the axis in first, at its recovery speed or faster."""
     q0 = _start(panda, analytic_cylinder)
     start = Rotation.from_matrix(panda.kinematics(q0)[1])
@@ -418,7 +419,7 @@ def test_tracking_converges_with_a_zero_rotation_input(panda, analytic_cylinder)
         errors.append(Rotation.from_matrix(rotation.T @ target).magnitude())
     errors = np.degrees(errors)
     assert errors[0] > 19.0
-    assert errors[-1] < 0.5
+    assert errors[-1] < 0.2
     assert np.argmax(errors < 10.0) * 0.01 < 1.5  # inside the cone well before the end
 
 
@@ -449,7 +450,7 @@ def test_a_phase_varying_reference_is_followed_along_the_tube(panda, analytic_cy
     assert phases[-1] > 0.9  # went along the tube
     turned = math.degrees(Rotation.from_matrix(knots[-1].as_matrix().T @ start.as_matrix()).magnitude())
     assert turned > 25.0  # the reference turned a lot over the way
-    assert max(errors) < 3.0  # and was followed within 3 degrees all along
+    assert max(errors) < 1.5  # and was followed within 1.5 degrees all along (0.8 measured)
 
 
 def test_capture_first_tick_holds_the_entry_orientation(panda, analytic_cylinder) -> None:
@@ -508,22 +509,23 @@ def test_tracking_mapping_modes_and_validation() -> None:
 
 
 # ------------------------------------------------------------------ MuJoCo
+@pytest.mark.parametrize("rate", list(RATES))
 @pytest.mark.parametrize("kind", ["outward", "bang_bang", "switching"])
-def test_mujoco_panda_angular_users_stay_in_the_cone(panda, analytic_cylinder, kind) -> None:
+def test_mujoco_panda_angular_users_stay_in_the_cone(panda, analytic_cylinder, kind, rate) -> None:
+    dt = RATES[rate]
     arm = MujocoArm.panda(panda)
     q0 = _start(panda, analytic_cylinder)
     reference = FixedOrientation(panda.kinematics(q0)[1], HALF_ANGLE)
     cone = OrientationCone(reference)
     controller = SharedController(panda, analytic_cylinder, AngularVelocityMapping("world"),
-                                  ControllerConfig(dt=0.001), extra_blocks=[cone])  # fmt: skip
-    loop = ClosedLoop(arm, controller, control_rate=1000.0)
-    angular_user = _AngularUser(kind, panda, reference, 0.001)
+                                  ControllerConfig(dt=dt), extra_blocks=[cone])  # fmt: skip
+    loop = ClosedLoop(arm, controller, control_rate=1.0 / dt)
+    angular_user = _AngularUser(kind, panda, reference, dt)
     rollout = loop.run(lambda t, observation: angular_user(observation.q, observation.phase), 4.0, q0=q0)
     # measured on MuJoCo's joint positions (the site's rotation equals pinocchio's there)
-    excess = (
-        np.array([_cone_angle(panda.kinematics(q)[1], reference.rotation) for q in rollout.q]) - HALF_ANGLE
-    )
-    assert excess.max() <= CONE_TOLERANCE
+    angles = [_cone_angle(panda.kinematics(q)[1], reference.rotation) for q in rollout.q]
+    excess = np.array(angles) - HALF_ANGLE
+    assert excess.max() <= MUJOCO_CONE_TOLERANCE
     assert excess.max() > -math.radians(0.5)
     assert analytic_cylinder.levels(rollout.ee_position).max() <= 1.02
     assert rollout.joint_limit_violation() == 0.0 and arm.warnings() == {}

@@ -11,12 +11,12 @@ that varies with the phase, the linear velocity J_p v:
 
 n = (z x z_ref) / |z x z_ref| (turning about n brings z toward z_ref: dphi/dt = -n . w);
 e = (z - (z . z_ref) z_ref) / |z x z_ref| (from z_ref toward z); dz_ref/ds and dtheta/ds: forward
-differences of the reference over a phase step of 1e-4; ds/dp = t (s_i+1 - s_i) / (t . (m_i+1 - m_i)): the
-phase gradient on the located segment (zero outside the span). So moving along the tube, which turns the
-reference and changes the half-angle, is in the row at first order. phi2 = d^2 / (2 tan phi) (phi < pi / 2)
-is the second-order growth of phi for a tangential turn of angle d, with d = |z - z_prev| of the last tick
-(at most theta / 2). ``gain`` (1/s, at most 1 / dt: the discrete phi(t + dt) <= theta) sets how fast the
-axis may approach the wall.
+differences of the reference over a phase step of 1e-4; ds/dp: the phase gradient, the section plane
+(p - m(u)) . t~(u) = 0 differentiated on the located segment (zero outside the span). So moving along the
+tube, which turns the reference and changes the half-angle, is in the row at first order.
+phi2 = d^2 / (2 tan phi) (phi < pi / 2) is the second-order growth of phi for a tangential turn of angle d,
+with d = |z - z_prev| of the last tick (at most theta / 2). ``gain`` (1/s, at most 1 / dt: the discrete
+phi(t + dt) <= theta) sets how fast the axis may approach the wall.
 
 Hard while v = 0 meets it (upper >= 0: inside the cone); otherwise soft through
 the shared slack with a recovery floor: the upper bound is at least -``recovery_speed`` (rad/s), so the
@@ -36,7 +36,17 @@ import numpy as np
 from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext
 from sctqp.control.orientation import FixedOrientation
 from sctqp.control.protocols import OrientationReference
-from sctqp.cylinder.section_query import INDEX, PHASE, REGION, REGION_INSIDE_SPAN, T_CENTER, T_PHASE, TANGENT
+from sctqp.cylinder.section_query import (
+    CENTER,
+    INDEX,
+    PHASE,
+    REGION,
+    REGION_INSIDE_SPAN,
+    T_CENTER,
+    T_PHASE,
+    T_TANGENT,
+    WEIGHT,
+)
 from sctqp.errors import InvalidParameterError
 
 __all__ = ["OrientationCone"]
@@ -52,23 +62,30 @@ _PHASE_STEP = 1e-4  # phase step of the reference's derivative along the phase (
 
 
 @numba.njit(cache=True)
-def _phase_gradient(table: np.ndarray, query: np.ndarray) -> tuple[float, float, float]:
-    """ds/dp (3,) 1/m at the located point: t (s_i+1 - s_i) / (t . (m_i+1 - m_i)) on the located segment
-    (the directrix's first order), zero outside the span or where the segment does not advance along t."""
+def _phase_gradient(table: np.ndarray, query: np.ndarray, position: np.ndarray) -> tuple[float, float, float]:
+    """ds/dp (3,) 1/m at ``position`` (3,) m located as ``query``: the section plane (p - m(u)) . t~(u) = 0
+    differentiated on the located segment, ds/dp = (s_i+1 - s_i) t~ / (t~ . dm - (p - m) . dt~); zero
+    outside the span or where the denominator is not positive (a fold)."""
     i = int(query[INDEX])
     if query[REGION] != REGION_INSIDE_SPAN or i < 0 or i + 1 >= table.shape[0]:
         return 0.0, 0.0, 0.0
-    tx, ty, tz = query[TANGENT], query[TANGENT + 1], query[TANGENT + 2]
-    c = T_CENTER
-    along = (
-        tx * (table[i + 1, c] - table[i, c])
-        + ty * (table[i + 1, c + 1] - table[i, c + 1])
-        + tz * (table[i + 1, c + 2] - table[i, c + 2])
+    u = query[WEIGHT]
+    c, t = T_CENTER, T_TANGENT
+    a, b = table[i], table[i + 1]
+    wx, wy, wz = (
+        (1.0 - u) * a[t] + u * b[t],
+        (1.0 - u) * a[t + 1] + u * b[t + 1],
+        (1.0 - u) * a[t + 2] + u * b[t + 2],
     )
-    if not along > 1e-12:
+    ox, oy, oz = position[0] - query[CENTER], position[1] - query[CENTER + 1], position[2] - query[CENTER + 2]
+    denominator = (
+        wx * (b[c] - a[c]) + wy * (b[c + 1] - a[c + 1]) + wz * (b[c + 2] - a[c + 2])
+        - (ox * (b[t] - a[t]) + oy * (b[t + 1] - a[t + 1]) + oz * (b[t + 2] - a[t + 2]))
+    )  # fmt: skip
+    if not denominator > 1e-12:
         return 0.0, 0.0, 0.0
-    k = (table[i + 1, T_PHASE] - table[i, T_PHASE]) / along
-    return k * tx, k * ty, k * tz
+    k = (b[T_PHASE] - a[T_PHASE]) / denominator
+    return k * wx, k * wy, k * wz
 
 
 @numba.njit(cache=True)
@@ -82,6 +99,7 @@ def cone_row_into(
     jacobian: np.ndarray,
     table: np.ndarray,
     query: np.ndarray,
+    position: np.ndarray,
     workspace: np.ndarray,
     row: np.ndarray,
     slack: np.ndarray,
@@ -169,7 +187,7 @@ def cone_row_into(
     upper[0] = bound
     gx, gy, gz = 0.0, 0.0, 0.0
     if follow != 0.0:
-        gx, gy, gz = _phase_gradient(table, query)
+        gx, gy, gz = _phase_gradient(table, query, position)
         gx, gy, gz = follow * gx, follow * gy, follow * gz
     for j in range(row.shape[0]):
         angular = nx * jacobian[3, j] + ny * jacobian[4, j] + nz * jacobian[5, j]
@@ -316,7 +334,8 @@ class OrientationCone:
         table = cylinder.section_table if cylinder is not None else self._no_table
         cone_row_into(
             tick.rotation, self._reference_rotation, self._reference_ahead, half_angle_ahead, step,
-            self._tool_axis, tick.jacobian, table, tick.query, workspace, self._row, views.slack, views.upper,
+            self._tool_axis, tick.jacobian, table, tick.query, tick.position, workspace, self._row,
+            views.slack, views.upper,
         )  # fmt: skip
         excess = workspace[K_EXCESS]
         if excess > self.max_excess:
