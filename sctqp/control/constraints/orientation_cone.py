@@ -209,7 +209,7 @@ class OrientationCone:
     reference: an OrientationReference (its ``tool_axis`` is the axis bounded); gain (1/s, > 0; capped at
     1 / dt per tick): approach rate of the wall; recovery_speed (rad/s, > 0): the fastest return asked when
     outside; capture_first_tick: with a :class:`~sctqp.control.orientation.FixedOrientation`, the first
-    tick after construction or :meth:`reset` captures the end effector's rotation as the reference ("hold
+    tick after construction or :meth:`reset` with a finite rotation captures it as the reference ("hold
     the orientation within the half-angle").
 
     Attributes after each tick: ``angle`` phi (rad), ``half_angle`` theta (rad), ``excess`` max(phi - theta,
@@ -317,7 +317,7 @@ class OrientationCone:
             self._dt = tick.dt
             workspace[K_DT] = tick.dt
             workspace[K_GAIN] = min(self.gain, 1.0 / tick.dt)
-        if self._capture_pending:
+        if self._capture_pending and math.isfinite(float(tick.rotation.sum())):
             self.reference.rotation[:] = tick.rotation  # type: ignore[attr-defined]
             self._capture_pending = False
         phase = float(tick.query[PHASE])
