@@ -531,3 +531,28 @@ def test_mujoco_panda_angular_users_stay_in_the_cone(panda, analytic_cylinder, k
     assert rollout.joint_limit_violation() == 0.0 and arm.warnings() == {}
     counts = rollout.summary()["status_counts"]
     assert "QP_FAILED" not in counts and "INVALID_STATE" not in counts
+
+
+@pytest.mark.parametrize("arm_name", ["jaco2", "ur5"])
+def test_other_arms_keep_the_tool_in_its_cone(learned_cylinder, arm_name) -> None:
+    """The JACO2 (continuous joints, slow wrist) and the UR5, kinematic loop at 100 Hz, outward and
+    bang-bang angular users."""
+    from sctqp.robot import RobotModel
+
+    robot = getattr(RobotModel, arm_name)()
+    q0 = solve_position_ik(robot, learned_cylinder.centers[10], robot.q_home)
+    for kind in ("outward", "bang_bang"):
+        reference = FixedOrientation(robot.kinematics(q0)[1], HALF_ANGLE)
+        cone = OrientationCone(reference)
+        controller = SharedController(robot, learned_cylinder, AngularVelocityMapping("world"),
+                                      ControllerConfig(dt=0.01), extra_blocks=[cone])  # fmt: skip
+        user = _AngularUser(kind, robot, reference, 0.01)
+        excess, levels, configurations, statuses = _kinematic_run(
+            robot, learned_cylinder, controller, q0, 4.0, angular_user=user, reference=reference
+        )
+        assert excess.max() <= KINEMATIC_CONE_TOLERANCE
+        assert excess.max() > -math.radians(0.5)
+        assert levels.max() <= 1.0 + 1e-3
+        positions = np.array([robot.joint_positions(q) for q in configurations])
+        assert np.all(positions <= robot.q_max + 1e-9) and np.all(positions >= robot.q_min - 1e-9)
+        assert not {ControlStatus.QP_FAILED, ControlStatus.INVALID_STATE}.intersection(statuses)
