@@ -243,7 +243,7 @@ class OrientationCone:
         self._workspace[K_RECOVERY] = self.recovery_speed
         self._reference_rotation = np.eye(3)
         self._reference_ahead = np.eye(3)  # the reference a small phase step ahead (its phase derivative)
-        self._varying = True
+        self._fixed: FixedOrientation | None = None  # a constant reference, read in place
         self._no_table = np.zeros((0, 1))  # the section table when the tick has no cylinder
         self._tool_axis = np.zeros(3)
         self.set_reference(reference)
@@ -271,7 +271,7 @@ class OrientationCone:
         if not (math.isfinite(half_angle) and 0.0 < half_angle < math.pi):
             raise InvalidParameterError(f"reference half-angle must be in (0, pi) rad, got {half_angle!r}")
         self.reference = reference
-        self._varying = not isinstance(reference, FixedOrientation)
+        self._fixed = reference if type(reference) is FixedOrientation else None
         self._tool_axis[:] = axis
         self._workspace[K_HAVE_PREVIOUS] = 0.0
         self._workspace[K_THETA] = half_angle
@@ -320,20 +320,25 @@ class OrientationCone:
         if self._capture_pending and math.isfinite(float(tick.rotation.sum())):
             self.reference.rotation[:] = tick.rotation  # type: ignore[attr-defined]
             self._capture_pending = False
-        phase = float(tick.query[PHASE])
         step = 0.0
         half_angle_ahead = 0.0
-        try:
-            workspace[K_THETA] = self.reference.orientation_at(phase, self._reference_rotation)
-            if self._varying:
+        fixed = self._fixed
+        if fixed is not None:  # constant: read in place, no call
+            reference_rotation = fixed.rotation
+            workspace[K_THETA] = fixed.half_angle
+        else:
+            reference_rotation = self._reference_rotation
+            phase = float(tick.query[PHASE])
+            try:
+                workspace[K_THETA] = self.reference.orientation_at(phase, reference_rotation)
                 step = _PHASE_STEP if phase + _PHASE_STEP <= 1.0 else -_PHASE_STEP
                 half_angle_ahead = self.reference.orientation_at(phase + step, self._reference_ahead)
-        except Exception:  # a failing reference: keep the last rotation and half-angle (never raise)
-            step = 0.0
+            except Exception:  # a failing reference: keep the last rotation and half-angle (never raise)
+                step = 0.0
         cylinder = tick.cylinder
         table = cylinder.section_table if cylinder is not None else self._no_table
         cone_row_into(
-            tick.rotation, self._reference_rotation, self._reference_ahead, half_angle_ahead, step,
+            tick.rotation, reference_rotation, self._reference_ahead, half_angle_ahead, step,
             self._tool_axis, tick.jacobian, table, tick.query, tick.position, workspace, self._row,
             views.slack, views.upper,
         )  # fmt: skip
