@@ -556,3 +556,28 @@ def test_other_arms_keep_the_tool_in_its_cone(learned_cylinder, arm_name) -> Non
         positions = np.array([robot.joint_positions(q) for q in configurations])
         assert np.all(positions <= robot.q_max + 1e-9) and np.all(positions >= robot.q_min - 1e-9)
         assert not {ControlStatus.QP_FAILED, ControlStatus.INVALID_STATE}.intersection(statuses)
+
+
+def test_ticks_compile_nothing(panda, analytic_cylinder) -> None:
+    """The cone's and the tabulated reference's kernels are compiled (or loaded) when the controller is
+    built, for the tick's layouts: ticking adds no signature (a tick that compiled would take ms)."""
+    from sctqp.control.constraints.orientation_cone import cone_row_into
+    from sctqp.control.orientation import _tabulated_into
+
+    q = _start(panda, analytic_cylinder)
+    start = panda.kinematics(q)[1]
+    references = [
+        FixedOrientation(start, HALF_ANGLE),
+        TabulatedOrientation([0.0, 1.0], [start, start], [0.2, 0.3]),
+    ]
+    controllers = []
+    for reference in references:
+        mapping = LinearVelocityMapping("world", orientation="track", orientation_reference=reference)
+        controllers.append(
+            SharedController(panda, analytic_cylinder, mapping, extra_blocks=[OrientationCone(reference)])
+        )
+    compiled = (len(cone_row_into.signatures), len(_tabulated_into.signatures))
+    for controller in controllers:
+        for k in range(3):
+            controller.step(q, np.array([0.3, 0.0, 0.0]), 0.001 * k, 0.001 * k)
+    assert (len(cone_row_into.signatures), len(_tabulated_into.signatures)) == compiled
