@@ -364,6 +364,7 @@ class LinearVelocityMapping:
                 "orientation_reference.orientation_at(0, R) wrote or returned non-finite values"
             )
         self.orientation_reference = reference
+        self._tracked_previous = None  # no feed-forward across two references
 
     def reset_orientation(self) -> None:
         """Forget the held orientation; the next tick captures the current one."""
