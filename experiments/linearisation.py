@@ -471,9 +471,10 @@ def main() -> None:
     )
     names = [*ROW_TREATMENTS, "cone", "nlp"]
     orientation_lines: tuple[list[str], list[str]] = ([], [])
-    print("| arm | treatment | area / exact: median (min) | worst true level at the horizon |", end="")
-    print(" time per tick (us) |")
-    print("| --- | --- | --- | --- | --- |")
+    if not args.orientation_only:
+        print("| arm | treatment | area / exact: median (min) | worst true level at the horizon |", end="")
+        print(" time per tick (us) |")
+        print("| --- | --- | --- | --- | --- |")
     for arm_name in ("panda", "jaco2"):
         robot = getattr(RobotModel, arm_name)()
         exact = ExactTick(robot)
