@@ -18,9 +18,14 @@ Linear mapping frames: "world" (u in world axes), "tool" (u in the end-effector 
 "cylinder" (u[0] along the directrix tangent t(s), u[1:3] along the section basis columns B(s)).
 
 Orientation of the linear mapping: "hold" keeps the orientation captured at the first tick (or by
-``reset_orientation``), "reference" follows ``reference_rotation`` (3, 3), "free" leaves it unconstrained.
-The desired angular velocity is gain * log3(R_ref R^T) (world frame, rad/s), norm-limited to
-``max_angular_speed``.
+``reset_orientation``), "reference" follows ``reference_rotation`` (3, 3), "track" follows an
+:class:`~sctqp.control.protocols.OrientationReference` at the end effector's phase on the cylinder (the
+phase the tick located; the last one seen, 0 at first, when the tick passes none), "free" leaves it
+unconstrained. The desired angular velocity is gain * log3(R_ref R^T) (world frame, rad/s), norm-limited to
+``max_angular_speed``; "track" adds the reference's own angular velocity over the last tick
+(log3(R_ref(k) R_ref(k-1)^T) / (now_k - now_k-1), ``orientation_feedforward``, gaps up to 0.1 s) so that a
+reference turning along the path is followed without lag; zero on a tick where the tracked reference fails
+(raises or writes non-finite values).
 
 :class:`AngularVelocityMapping` maps u to a world- or tool-frame angular velocity and asks for zero linear
 velocity.
@@ -33,11 +38,12 @@ from typing import Literal
 
 import numpy as np
 
+from sctqp.control.protocols import OrientationReference
 from sctqp.control.status import InputStatus
 from sctqp.errors import InvalidParameterError
 
 LinearFrame = Literal["world", "tool", "cylinder"]
-OrientationMode = Literal["hold", "reference", "free"]
+OrientationMode = Literal["hold", "reference", "track", "free"]
 
 
 def rotation_log(rotation: np.ndarray) -> tuple[float, float, float]:
@@ -96,6 +102,26 @@ def _rotation_log_entries(
     norm = math.sqrt(ax * ax + ay * ay + az * az)
     return angle * ax / norm, angle * ay / norm, angle * az / norm
 
+
+def _relative_log(a: list[list[float]], b: list[list[float]]) -> tuple[float, float, float]:
+    """log3(A B^T) (3,) rad of two rotations given as nested lists of entries (row-major)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
+    # entry (i, j) of A B^T = row i of A . row j of B
+    return _rotation_log_entries(
+        a00 * b00 + a01 * b01 + a02 * b02,
+        a00 * b10 + a01 * b11 + a02 * b12,
+        a00 * b20 + a01 * b21 + a02 * b22,
+        a10 * b00 + a11 * b01 + a12 * b02,
+        a10 * b10 + a11 * b11 + a12 * b12,
+        a10 * b20 + a11 * b21 + a12 * b22,
+        a20 * b00 + a21 * b01 + a22 * b02,
+        a20 * b10 + a21 * b11 + a22 * b12,
+        a20 * b20 + a21 * b21 + a22 * b22,
+    )
+
+
+_FEEDFORWARD_MAX_GAP = 0.1  # s: the tracked reference's rate is not taken over a longer gap between ticks
 
 _REAL_SCALARS = (float, int, np.floating, np.integer)  # bool (an int subclass) is refused separately
 _REAL_KINDS = frozenset("fiu")  # numpy dtype kinds accepted in a command array: float, signed, unsigned
@@ -261,12 +287,18 @@ class LinearVelocityMapping:
         orientation_gain: float = 2.0,
         max_angular_speed: float = 0.5,
         reference_rotation: np.ndarray | None = None,
+        orientation_reference: OrientationReference | None = None,
+        orientation_feedforward: bool = True,
     ) -> None:
         if frame not in ("world", "tool", "cylinder"):
             raise InvalidParameterError(f"frame must be 'world', 'tool' or 'cylinder', got {frame!r}")
-        if orientation not in ("hold", "reference", "free"):
+        if orientation not in ("hold", "reference", "track", "free"):
             raise InvalidParameterError(
-                f"orientation must be 'hold', 'reference' or 'free', got {orientation!r}"
+                f"orientation must be 'hold', 'reference', 'track' or 'free', got {orientation!r}"
+            )
+        if orientation == "track" and orientation_reference is None:
+            raise InvalidParameterError(
+                "orientation='track' needs orientation_reference (an OrientationReference)"
             )
         if not (math.isfinite(orientation_gain) and orientation_gain >= 0.0):
             raise InvalidParameterError(f"orientation_gain must be >= 0 (1/s), got {orientation_gain}")
@@ -284,6 +316,18 @@ class LinearVelocityMapping:
             raise InvalidParameterError("orientation='reference' needs reference_rotation (3, 3)")
         self._reference_source: np.ndarray | None = None  # the array _reference_entries was read from
         self._reference_entries: list[list[float]] = []
+        self.orientation_reference: OrientationReference | None = None
+        self._tracked = np.eye(3)  # the tracked reference's rotation at this tick (written in place)
+        self._tracked_phase = 0.0  # the last finite phase seen (used on a tick without one)
+        self._tracked_previous: list[list[float]] | None = None  # the last tick's tracked rotation
+        self._tracked_time = math.nan  # and its time (s)
+        if not isinstance(orientation_feedforward, bool):
+            raise InvalidParameterError(
+                f"orientation_feedforward must be a bool, got {orientation_feedforward!r}"
+            )
+        self.orientation_feedforward = orientation_feedforward
+        if orientation_reference is not None:
+            self.set_orientation_reference(orientation_reference)
 
     @property
     def max_speed(self) -> float:
@@ -306,14 +350,32 @@ class LinearVelocityMapping:
         rotation.flags.writeable = False  # its entries are cached per array: replace it, never edit it
         self.reference_rotation = rotation
 
+    def set_orientation_reference(self, reference: OrientationReference) -> None:
+        """Follow ``reference`` (an OrientationReference) in the "track" mode (the mode is not changed)."""
+        if not isinstance(reference, OrientationReference):
+            raise InvalidParameterError(
+                f"orientation_reference must provide tool_axis (3,) and orientation_at(phase, rotation_out), "
+                f"got {type(reference).__name__}"
+            )
+        probe = np.eye(3)
+        half_angle = reference.orientation_at(0.0, probe)
+        if not (np.all(np.isfinite(probe)) and math.isfinite(half_angle)):
+            raise InvalidParameterError(
+                "orientation_reference.orientation_at(0, R) wrote or returned non-finite values"
+            )
+        self.orientation_reference = reference
+        self._tracked_previous = None  # no feed-forward across two references
+
     def reset_orientation(self) -> None:
         """Forget the held orientation; the next tick captures the current one."""
         if self.orientation == "hold":
             self.reference_rotation = None
 
     def reset(self) -> None:
-        """Forget held orientation, the last fresh command and the clock history."""
+        """Forget held orientation, the tracked reference's last tick, the last fresh command and the clock
+        history."""
         self.reset_orientation()
+        self._tracked_previous = None
         self._conditioner.last_fresh.fill(0.0)
         self._conditioner.reset_clock()
 
@@ -327,15 +389,19 @@ class LinearVelocityMapping:
         basis: np.ndarray | None,
         linear_out: np.ndarray,
         angular_out: np.ndarray,
+        phase: float = math.nan,
     ) -> InputStatus:
         """Write the desired linear (3,) m/s and angular (3,) rad/s velocity, world frame.
 
         rotation: (3, 3) current end-effector rotation; tangent (3,) and basis (3, 2): the cylinder section
         frame at the end effector (needed by frame="cylinder"; if None there, the command is treated as
-        invalid).
+        invalid); phase: the end effector's phase on the cylinder (the "track" mode's; NaN: none this tick).
         """
         cond = self._conditioner
-        self._angular(rotation, angular_out)
+        if self.orientation == "track":
+            self._track(rotation, phase, now, angular_out)
+        else:
+            self._angular(rotation, angular_out)
         stale = cond.stale_factor(command_time, now)
         if stale is not None:
             f = stale
@@ -373,6 +439,30 @@ class LinearVelocityMapping:
         lf[2] = vz
         return InputStatus.OK
 
+    def _track(self, rotation: np.ndarray, phase: float, now: float, angular_out: np.ndarray) -> None:
+        """The "track" mode: the reference's rotation at ``phase`` (the last finite one if NaN), plus the
+        reference's own angular velocity over the last tick (``orientation_feedforward``)."""
+        if phase == phase and abs(phase) != math.inf:
+            self._tracked_phase = phase
+        try:
+            self.orientation_reference.orientation_at(self._tracked_phase, self._tracked)  # type: ignore[union-attr]
+            entries = self._tracked.tolist()
+        except Exception:  # a failing reference: no angular command this tick (the tick never raises)
+            angular_out.fill(0.0)
+            self._tracked_previous = None
+            return
+        fx = fy = fz = 0.0
+        previous = self._tracked_previous
+        elapsed = now - self._tracked_time
+        if previous is not None and 0.0 < elapsed <= _FEEDFORWARD_MAX_GAP:
+            fx, fy, fz = _relative_log(entries, previous)
+            inv = 1.0 / elapsed
+            fx, fy, fz = fx * inv, fy * inv, fz * inv
+        if self.orientation_feedforward:
+            self._tracked_previous = entries
+            self._tracked_time = now
+        self._angular_error(entries, rotation.tolist(), angular_out, fx, fy, fz)
+
     def _angular(self, rotation: np.ndarray, angular_out: np.ndarray) -> None:
         if self.orientation == "free":
             angular_out.fill(0.0)
@@ -385,24 +475,26 @@ class LinearVelocityMapping:
         if reference is not self._reference_source:  # the held or followed orientation changed
             self._reference_source = reference
             self._reference_entries = reference.tolist()
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = self._reference_entries
-        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = rotation.tolist()
-        # error rotation R_ref R^T, entry (i, j) = row i of R_ref . row j of R
-        ex, ey, ez = _rotation_log_entries(
-            a00 * b00 + a01 * b01 + a02 * b02,
-            a00 * b10 + a01 * b11 + a02 * b12,
-            a00 * b20 + a01 * b21 + a02 * b22,
-            a10 * b00 + a11 * b01 + a12 * b02,
-            a10 * b10 + a11 * b11 + a12 * b12,
-            a10 * b20 + a11 * b21 + a12 * b22,
-            a20 * b00 + a21 * b01 + a22 * b02,
-            a20 * b10 + a21 * b11 + a22 * b12,
-            a20 * b20 + a21 * b21 + a22 * b22,
-        )
+        self._angular_error(self._reference_entries, rotation.tolist(), angular_out)
+
+    def _angular_error(
+        self,
+        reference_entries: list[list[float]],
+        rotation_entries: list[list[float]],
+        angular_out: np.ndarray,
+        fx: float = 0.0,
+        fy: float = 0.0,
+        fz: float = 0.0,
+    ) -> None:
+        """f + gain * log3(R_ref R^T), norm-limited, into angular_out (3,); zero if not finite."""
+        ex, ey, ez = _relative_log(reference_entries, rotation_entries)
         k = self.orientation_gain
-        wx, wy, wz = k * ex, k * ey, k * ez
+        wx, wy, wz = fx + k * ex, fy + k * ey, fz + k * ez
         norm = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if norm > self.max_angular_speed:
+        if not norm <= self.max_angular_speed:
+            if not math.isfinite(norm):  # a non-finite reference: no angular command
+                angular_out.fill(0.0)
+                return
             scale = self.max_angular_speed / norm
             wx, wy, wz = wx * scale, wy * scale, wz * scale
         angular_out[0] = wx
@@ -449,8 +541,10 @@ class AngularVelocityMapping:
         basis: np.ndarray | None,
         linear_out: np.ndarray,
         angular_out: np.ndarray,
+        phase: float = math.nan,
     ) -> InputStatus:
-        """Write linear (3,) = 0 and angular (3,) rad/s velocity (world frame); see LinearVelocityMapping."""
+        """Write linear (3,) = 0 and angular (3,) rad/s velocity (world frame); see LinearVelocityMapping
+        (``phase`` is not used)."""
         cond = self._conditioner
         linear_out.fill(0.0)
         stale = cond.stale_factor(command_time, now)
