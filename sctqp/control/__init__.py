@@ -9,11 +9,13 @@ from sctqp.control.constraints import (
     CylinderConstraint,
     CylinderRows,
     JointVelocityBox,
+    OrientationCone,
     TickContext,
 )
 from sctqp.control.controller import SharedController
 from sctqp.control.input_mapping import AngularVelocityMapping, InputMapping, LinearVelocityMapping
-from sctqp.control.protocols import CylinderLike, KinematicModel
+from sctqp.control.orientation import FixedOrientation, TabulatedOrientation
+from sctqp.control.protocols import CylinderLike, KinematicModel, OrientationReference
 from sctqp.control.qp import QPOutcome, QPSettings, TickQP
 from sctqp.control.settings import (
     CapSettings,
@@ -40,6 +42,7 @@ __all__ = [
     "CylinderLike",
     "CylinderRowSettings",
     "CylinderRows",
+    "FixedOrientation",
     "InputMapping",
     "InputStatus",
     "JointLimitSettings",
@@ -47,6 +50,8 @@ __all__ = [
     "KinematicModel",
     "LinearVelocityMapping",
     "ObjectiveSettings",
+    "OrientationCone",
+    "OrientationReference",
     "QPOutcome",
     "QPSettings",
     "RowMode",
@@ -54,6 +59,7 @@ __all__ = [
     "SlopeMethod",
     "StepDiagnostics",
     "StepResult",
+    "TabulatedOrientation",
     "TickContext",
     "TickQP",
 ]
