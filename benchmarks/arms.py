@@ -6,12 +6,18 @@ each ``--seconds`` s at 1 kHz in MuJoCo on the cylinder learned from the bundled
 ``RobotModel.<arm>()`` (end effector ``ee_site``). Reported: the controller step's median and p99 (us,
 ``time.perf_counter_ns`` around ``SharedController.step`` only, over all users' ticks), the worst level of
 MuJoCo's site in the cylinder, the worst joint-limit excess (rad, ``Rollout.joint_limit_violation``), and a
-column for an extra constraint block's excess ("-" when no block is given).
+column for an extra constraint block's excess.
 
-An extra block (e.g. an orientation cone) is passed in through :func:`measure_adversarial`'s ``block``
-argument: a :class:`BlockProbe` whose ``make(robot, cylinder)`` returns the blocks added to the controller
-(``SharedController(extra_blocks=...)``) and whose ``excess(robot, rollout)`` measures one rollout (the
-column's unit is the probe's ``unit``).
+An extra block is passed in through :func:`measure_adversarial`'s ``block`` argument: a :class:`BlockProbe`
+whose ``make(robot, cylinder)`` returns the blocks added to the controller (``SharedController(extra_blocks=
+...)``) and whose ``excess(robot, rollout)`` measures one rollout (the column's unit is the probe's ``unit``);
+with a probe's ``mapping``, every adversarial user also drives that mapping in a second pass (levels, joint
+excess and the block's excess cover both passes). By default (``--cone-deg 10``) the block is the orientation
+cone (:class:`~sctqp.control.OrientationCone`) holding the tool axis within 10 degrees of the orientation of
+each run's first tick, the second pass's users driving the angular velocity (``AngularVelocityMapping``) at
+full deflection: its excess is the worst angle of the tool axis beyond the cone (degrees; negative: the axis
+never reached the wall), computed from the MuJoCo joint positions with pinocchio; ``--cone-deg 0``: no
+cone.
 
 Pick part, per arm: the study's trial (``run_trial`` T1, C2, 100 Hz) driven by ``make_user`` at severities
 "none" and "moderate", ``--pick-seeds`` seeds each: successes, median and worst completion time (s).
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -36,7 +43,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
-from sctqp.control import ControllerConfig, LinearVelocityMapping, SharedController
+from sctqp.control import (
+    AngularVelocityMapping,
+    ControllerConfig,
+    FixedOrientation,
+    InputMapping,
+    LinearVelocityMapping,
+    OrientationCone,
+    SharedController,
+)
 from sctqp.control.constraints.block import ConstraintBlock
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import load_example_demonstrations
@@ -53,13 +68,38 @@ class BlockProbe:
     """An extra constraint block for the adversarial runs and how to measure its excess.
 
     make(robot, cylinder) -> blocks for ``SharedController(extra_blocks=...)``; excess(robot, rollout) ->
-    the excess of one rollout (>= 0, in ``unit``); name: the column's title.
+    the excess of one rollout (in ``unit``; negative: the wall was not reached); name: the column's title.
     """
 
     name: str
     unit: str
     make: Callable[[RobotModel, GeneralizedCylinder], Sequence[ConstraintBlock]]
     excess: Callable[[RobotModel, Rollout], float]
+    mapping: Callable[[], InputMapping] | None = None
+
+
+def orientation_cone_probe(half_angle_deg: float) -> BlockProbe:
+    """The orientation cone holding each run's first orientation within ``half_angle_deg`` degrees; the
+    second pass's users drive the angular velocity. Excess in degrees (see the module docstring)."""
+    half_angle = math.radians(half_angle_deg)
+    references: list[FixedOrientation] = []
+
+    def make(robot: RobotModel, cylinder: GeneralizedCylinder) -> Sequence[ConstraintBlock]:
+        reference = FixedOrientation(np.eye(3), half_angle)
+        references.append(reference)
+        return [OrientationCone(reference, capture_first_tick=True)]
+
+    def excess(robot: RobotModel, rollout: Rollout) -> float:
+        reference = references[-1]
+        axis = reference.tool_axis
+        wanted = reference.rotation @ axis
+        worst = -math.inf
+        for q in rollout.q:
+            tool = robot.kinematics(q)[1] @ axis
+            worst = max(worst, math.acos(min(1.0, max(-1.0, float(tool @ wanted)))) - half_angle)
+        return math.degrees(worst)
+
+    return BlockProbe("cone excess", "deg", make, excess, lambda: AngularVelocityMapping("world"))
 
 
 @dataclass
@@ -121,14 +161,19 @@ def measure_adversarial(
     loop.run(ADVERSARIAL_USERS["random"](), 0.5, q0=q0)  # warm-up (compiled kernels, caches)
     samples.clear()
     worst_level = worst_excess = 0.0
-    block_excess: float | None = None if block is None else 0.0
-    for make_user in ADVERSARIAL_USERS.values():
-        rollout = loop.run(make_user(), seconds, q0=q0)
-        levels = cylinder.levels(rollout.ee_position)
-        worst_level = max(worst_level, float(np.max(levels)))  # inf: left the span
-        worst_excess = max(worst_excess, rollout.joint_limit_violation())
-        if block is not None:
-            block_excess = max(float(block_excess or 0.0), float(block.excess(robot, rollout)))
+    block_excess: float | None = None if block is None else -math.inf
+    mappings = [controller.mapping]
+    if block is not None and block.mapping is not None:
+        mappings.append(block.mapping())
+    for mapping in mappings:
+        controller.set_mapping(mapping)
+        for make_user in ADVERSARIAL_USERS.values():
+            rollout = loop.run(make_user(), seconds, q0=q0)
+            levels = cylinder.levels(rollout.ee_position)
+            worst_level = max(worst_level, float(np.max(levels)))  # inf: left the span
+            worst_excess = max(worst_excess, rollout.joint_limit_violation())
+            if block is not None:
+                block_excess = max(block_excess, float(block.excess(robot, rollout)))
     ticks = np.asarray(samples, dtype=np.float64) / 1e3
     return AdversarialFigures(
         arm_name,
@@ -166,7 +211,15 @@ def main(argv: Sequence[str] | None = None, *, block: BlockProbe | None = None) 
     parser.add_argument("--pick-seeds", type=int, default=5, help="seeds per severity (default 5; 0: none)")
     parser.add_argument("--arms", nargs="+", choices=ARM_NAMES, default=list(ARM_NAMES))
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument(
+        "--cone-deg",
+        type=float,
+        default=10.0,
+        help="orientation cone half-angle, deg (0: none)",
+    )
     args = parser.parse_args(argv)
+    if block is None and args.cone_deg > 0.0:
+        block = orientation_cone_probe(args.cone_deg)
     if not args.seconds > 0.0 or args.pick_seeds < 0:
         parser.error("--seconds must be > 0 and --pick-seeds >= 0")
     cylinder = example_cylinder()
