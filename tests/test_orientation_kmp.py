@@ -325,6 +325,25 @@ def test_track_and_model_transform_to_another_frame(
     np.testing.assert_array_equal(moved.tool_axis, track.tool_axis)
 
 
+def test_track_for_another_end_effector_frame_keeps_the_world_tool_axis(
+    pick_models: dict[str, tuple[OrientationDemonstrationSet, OrientationKMP]],
+) -> None:
+    """An arm whose end-effector frame is the hand frame turned by ``alignment`` (R_hand = R_arm alignment):
+    its reference rotations are R_ref alignment^T, and its tool axis points where the hand's did."""
+    _, model = pick_models["descend"]
+    track = model.track(0.95)
+    alignment = Rotation.from_euler("xyz", [10.0, -90.0, 25.0], degrees=True).as_matrix()
+    arm = track.for_end_effector(alignment)
+    np.testing.assert_allclose(arm.tool_axis, alignment @ track.tool_axis, atol=1e-15)
+    hand, mine = np.empty((3, 3)), np.empty((3, 3))
+    for s in np.linspace(0.0, 1.0, 23):
+        assert arm.orientation_at(s, mine) == track.orientation_at(s, hand)
+        np.testing.assert_allclose(mine @ alignment, hand, atol=1e-12)
+        np.testing.assert_allclose(mine @ arm.tool_axis, hand @ track.tool_axis, atol=1e-12)
+    with pytest.raises(InvalidParameterError, match="alignment"):
+        track.for_end_effector(np.diag([1.0, 1.0, -1.0]))
+
+
 def test_track_and_model_reject_bad_arguments(
     pick_models: dict[str, tuple[OrientationDemonstrationSet, OrientationKMP]],
 ) -> None:

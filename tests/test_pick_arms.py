@@ -175,3 +175,28 @@ def test_unknown_arm_is_refused() -> None:
         arm_spec("kuka")
     with pytest.raises(InvalidParameterError, match="arm must be one of"):
         run_trial("T1", "C2", lambda view: UserOutput(np.zeros(3)), 0, arm="kuka")
+
+
+@pytest.mark.parametrize("arm_name", ARM_NAMES)
+def test_hand_alignment_maps_the_hand_down_start_onto_the_demonstrations_hand_frame(arm_name) -> None:
+    """Each arm's hand-down pose (its home orientation) turned by its hand_alignment points the approach axis
+    the way the pick demonstrations end their descend (the recording Panda's ee_site pointing down), and the
+    JACO2's and UR5's are that frame, diag(1, -1, -1), to 1e-4."""
+    from importlib import resources
+
+    from scipy.spatial.transform import Rotation
+
+    from sctqp.demos import OrientationDemonstrationSet
+
+    path = resources.files("sctqp") / "data" / "pick_descend_orientations.csv"
+    demos = OrientationDemonstrationSet.load_csv(str(path))
+    spec = arm_spec(arm_name)
+    robot = spec.robot()
+    start = arms.hand_down_configuration(robot, np.add(BOTTLE_NOMINAL_BASE, [0.0, 0.0, 0.3]))
+    hand = robot.kinematics(start)[1] @ spec.alignment()
+    for demo in demos:
+        w, x, y, z = demo.quaternions[-1]
+        end = Rotation.from_quat([x, y, z, w]).as_matrix()
+        assert np.degrees(np.arccos(np.clip(end[:, 2] @ hand[:, 2], -1.0, 1.0))) < 1.0  # the approach axis
+    if arm_name != "panda":
+        np.testing.assert_allclose(hand, np.diag([1.0, -1.0, -1.0]), atol=1e-4)

@@ -250,6 +250,14 @@ class OrientationTrack:
         moved = Rotation.from_matrix(r) * _rotations(self.quaternions)
         return OrientationTrack(_as_quaternions(moved), self.half_angles.copy(), self.tool_axis.copy())
 
+    def for_end_effector(self, alignment: ArrayLike) -> OrientationTrack:
+        """The track for an arm whose end-effector frame differs from the demonstrations' hand frame by a
+        fixed rotation: ``alignment`` (3, 3) with R_hand = R_arm @ alignment. Every orientation becomes
+        R_ref @ alignment^T and the tool axis alignment @ a: the reference tool axis in the world is kept."""
+        m = _rotation_matrix(alignment, "alignment")
+        moved = _rotations(self.quaternions) * Rotation.from_matrix(m.T)
+        return OrientationTrack(_as_quaternions(moved), self.half_angles.copy(), m @ self.tool_axis)
+
 
 class OrientationKMP:
     """A KMP on the tangent vectors v = log(q_ref^-1 q) of demonstrated orientations, mapped back by exp.

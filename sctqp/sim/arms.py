@@ -40,6 +40,7 @@ ADVERSARIAL_USERS: dict[str, Callable[[], User]] = {
     "stuck": lambda: scripted.StuckUser((1.0, -1.0, 1.0)),
 }
 
+_IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 #: The JACO2's finger tip capsules' radius (m), subtracted from the distance of their sites.
 _JACO2_TIP_RADIUS = 0.009
 
@@ -53,7 +54,10 @@ class ArmSpec:
     effector); finger_joints: the two finger joints; gripper_actuator: the gripper's actuator name;
     tip_sites: sites at the two finger tips (JACO2), or None when the fingers are sliding pads whose joint
     positions add up to the gap (Panda, UR5); hand_down_start: start poses keep the home pose's hand
-    orientation exactly (else position IK from home, the Panda's study start).
+    orientation exactly (else position IK from home, the Panda's study start); hand_alignment: (3, 3) the
+    rotation from the grasp frame to the hand frame the pick demonstrations were recorded in (the Panda's
+    ``ee_site``: z the approach axis, y across the fingers), R_hand = R_grasp @ hand_alignment, for the
+    skills' orientation (:meth:`sctqp.learning.OrientationTrack.for_end_effector`).
     """
 
     name: str
@@ -64,6 +68,11 @@ class ArmSpec:
     gripper_actuator: str = "gripper"
     tip_sites: tuple[str, str] | None = None
     hand_down_start: bool = True
+    hand_alignment: tuple[tuple[float, float, float], ...] = _IDENTITY
+
+    def alignment(self) -> np.ndarray:
+        """(3, 3) ``hand_alignment`` as an array."""
+        return np.array(self.hand_alignment, dtype=np.float64)
 
     def scene_path(self, with_box: bool = False) -> Path:
         """models/<folder>/scene.xml, or scene_box.xml (the same with the study's T3 box)."""
@@ -114,9 +123,15 @@ _SPECS = {
         "grasp_site",
         ("j2s6s200_joint_finger_1", "j2s6s200_joint_finger_2"),
         tip_sites=("j2s6s200_finger_tip_1", "j2s6s200_finger_tip_2"),
+        hand_alignment=((0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (-1.0, 0.0, 0.0)),  # approach axis: the frame's x
     ),
     "ur5": ArmSpec(
-        "ur5", "ur5", UR5_ARM_JOINTS, "grasp_site", ("gripper_finger_joint1", "gripper_finger_joint2")
+        "ur5",
+        "ur5",
+        UR5_ARM_JOINTS,
+        "grasp_site",
+        ("gripper_finger_joint1", "gripper_finger_joint2"),
+        hand_alignment=((0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),  # fingers across the frame's x
     ),
 }
 
