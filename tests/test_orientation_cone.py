@@ -283,6 +283,26 @@ def test_cone_row_recovers_at_the_floor_outside_and_is_soft() -> None:
     assert upper[0] == pytest.approx(-0.2)  # the floor: back at 0.2 rad/s, not in one tick
 
 
+def test_cone_turned_off_writes_an_inactive_row_and_back_on_binds_again() -> None:
+    """set_reference(None) (a state without an orientation constraint): the row is off even far outside;
+    a reference set again binds from the next tick."""
+    cone, tick, rows, slack, upper = _bound_cone(FixedOrientation(np.eye(3), HALF_ANGLE))
+    tick.rotation = Rotation.from_rotvec([0.0, 0.5, 0.0]).as_matrix()  # outside the cone
+    cone.update(tick)
+    assert slack[0] == -1.0 and cone.excess > 0.0
+    cone.set_reference(None)
+    cone.update(tick)
+    assert np.all(rows == 0.0) and upper[0] == PAD_UPPER and slack[0] == 0.0
+    assert cone.excess == 0.0 and not cone.softened and cone.reference is None
+    cone.set_reference(FixedOrientation(np.eye(3), HALF_ANGLE))
+    cone.update(tick)
+    assert slack[0] == -1.0 and upper[0] == pytest.approx(-0.2)
+    off = OrientationCone(None)  # built off
+    assert off.reference is None
+    with pytest.raises(InvalidParameterError, match="capture_first_tick"):
+        OrientationCone(FixedOrientation(np.eye(3), HALF_ANGLE), capture_first_tick=True).set_reference(None)
+
+
 @pytest.mark.parametrize("case", ["aligned", "anti_parallel", "nan_rotation", "failing_reference"])
 def test_cone_row_degenerate_inputs_do_not_raise_or_leak_nan(case) -> None:
     class Failing:

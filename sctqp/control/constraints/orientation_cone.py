@@ -221,16 +221,16 @@ class OrientationCone:
 
     def __init__(
         self,
-        reference: OrientationReference,
+        reference: OrientationReference | None,
         *,
         gain: float = 50.0,
         recovery_speed: float = 0.2,
         capture_first_tick: bool = False,
     ) -> None:
-        if not isinstance(reference, OrientationReference):
+        if reference is not None and not isinstance(reference, OrientationReference):
             raise InvalidParameterError(
-                f"reference must provide tool_axis (3,) and orientation_at(phase, rotation_out), got "
-                f"{type(reference).__name__}"
+                f"reference must provide tool_axis (3,) and orientation_at(phase, rotation_out), or be None "
+                f"(the cone is off), got {type(reference).__name__}"
             )
         if not isinstance(capture_first_tick, bool):
             raise InvalidParameterError(f"capture_first_tick must be a bool, got {capture_first_tick!r}")
@@ -254,12 +254,21 @@ class OrientationCone:
         self._dt = math.nan
         self._warmed = False
 
-    def set_reference(self, reference: OrientationReference) -> None:
-        """Bound the tool axis by ``reference`` from the next tick (a state change)."""
+    def set_reference(self, reference: OrientationReference | None) -> None:
+        """Bound the tool axis by ``reference`` from the next tick (a state change); None turns the cone off
+        (its row stays inactive until a reference is set again)."""
+        if reference is None:
+            if self.capture_first_tick:
+                raise InvalidParameterError("capture_first_tick needs a FixedOrientation reference, got None")
+            self.reference = None
+            self._fixed = None
+            self._workspace[K_HAVE_PREVIOUS] = 0.0
+            self._workspace[K_EXCESS] = 0.0
+            return
         if not isinstance(reference, OrientationReference):
             raise InvalidParameterError(
-                f"reference must provide tool_axis (3,) and orientation_at(phase, rotation_out), got "
-                f"{type(reference).__name__}"
+                f"reference must provide tool_axis (3,) and orientation_at(phase, rotation_out), or be None, "
+                f"got {type(reference).__name__}"
             )
         axis = np.asarray(reference.tool_axis, dtype=np.float64)
         norm = float(np.linalg.norm(axis)) if axis.shape == (3,) else math.nan
@@ -317,6 +326,13 @@ class OrientationCone:
             self._dt = tick.dt
             workspace[K_DT] = tick.dt
             workspace[K_GAIN] = min(self.gain, 1.0 / tick.dt)
+        if self.reference is None:  # off: an inactive row
+            self._row[:] = 0.0
+            views.slack[:] = 0.0
+            views.upper[:] = PAD_UPPER
+            workspace[K_EXCESS] = 0.0
+            workspace[K_SOFT] = 0.0
+            return
         if self._capture_pending and math.isfinite(float(tick.rotation.sum())):
             self.reference.rotation[:] = tick.rotation  # type: ignore[attr-defined]
             self._capture_pending = False
