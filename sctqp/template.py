@@ -25,7 +25,9 @@ from typing import Literal, Protocol
 
 import numpy as np
 
+from sctqp.control.constraints.orientation_cone import OrientationCone
 from sctqp.control.input_mapping import AngularVelocityMapping, LinearVelocityMapping
+from sctqp.control.protocols import OrientationReference
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.errors import InvalidParameterError
 from sctqp.learning import KMP, ReferenceDistribution
@@ -131,7 +133,10 @@ class TemplateState:
     ``mapping`` is a :mod:`sctqp.control.input_mapping` object; ``gripper`` is "open", "close" or None (leave
     it); ``transitions`` are checked in order, the first whose guard holds wins (stored as a tuple); ``back``:
     the state :meth:`SharedControlTemplate.step_back` goes to (None: no way back); ``holds``: the arm holds in
-    this state (a supervisor sends the controller a zero command whatever the user does).
+    this state (a supervisor sends the controller a zero command whatever the user does);
+    ``orientation_cone``: the OrientationReference whose cone bounds the tool axis in this state (e.g. the
+    skill's ``orientation`` or a FixedOrientation), through the controller's
+    :class:`~sctqp.control.OrientationCone` block; None: the cone is off.
 
     Raises:
         InvalidParameterError: an empty name, a skill or mapping of the wrong type, a transition that is not a
@@ -145,6 +150,7 @@ class TemplateState:
     gripper: GripperAction | None = None
     back: str | None = None
     holds: bool = False
+    orientation_cone: OrientationReference | None = None
 
     def __post_init__(self) -> None:
         _name("TemplateState.name", self.name)
@@ -154,6 +160,11 @@ class TemplateState:
             raise InvalidParameterError(f"state {self.name!r}: holds must be a bool, got {self.holds!r}")
         if not isinstance(self.skill, Skill):
             raise InvalidParameterError(f"state {self.name!r}: skill must be a Skill, got {self.skill!r}")
+        if self.orientation_cone is not None and not isinstance(self.orientation_cone, OrientationReference):
+            raise InvalidParameterError(
+                f"state {self.name!r}: orientation_cone must be an OrientationReference (tool_axis, "
+                f"orientation_at) or None, got {self.orientation_cone!r}"
+            )
         if not isinstance(self.mapping, (LinearVelocityMapping, AngularVelocityMapping)):
             raise InvalidParameterError(
                 f"state {self.name!r}: mapping must be a LinearVelocityMapping or AngularVelocityMapping, "
@@ -371,6 +382,7 @@ class SharedControlTemplate:
         self.initial: str = initial
         self._by_name = by_name
         self._controller: TemplateController | None = None
+        self._cone: OrientationCone | None = None
         self.history: list[StateChange] = []
         self.active: TemplateState = by_name[initial]
         self.entered_at = 0.0
@@ -394,13 +406,34 @@ class SharedControlTemplate:
         return [state.name for state in self.states]
 
     def attach(self, controller: TemplateController) -> None:
-        """Let the template drive ``controller`` (``set_cylinder``, ``set_mapping``, ``reset``)."""
+        """Let the template drive ``controller`` (``set_cylinder``, ``set_mapping``, ``reset``; and the
+        reference of its :class:`~sctqp.control.OrientationCone` extra block, if it has one).
+
+        Raises:
+            InvalidParameterError: a state has an ``orientation_cone`` but the controller has no
+                OrientationCone among its ``extra_blocks``, or that block captures its first tick.
+        """
+        cones = [b for b in getattr(controller, "extra_blocks", ()) if isinstance(b, OrientationCone)]
+        wanting = [state.name for state in self.states if state.orientation_cone is not None]
+        if wanting and not cones:
+            raise InvalidParameterError(
+                f"states {wanting} have an orientation_cone but the controller has no OrientationCone block: "
+                f"build it with SharedController(..., extra_blocks=[OrientationCone(None)])"
+            )
+        if cones and cones[0].capture_first_tick:
+            raise InvalidParameterError(
+                "the controller's OrientationCone captures its first tick's orientation; a template sets the "
+                "cone's reference per state: build it with OrientationCone(None)"
+            )
         self._controller = controller
+        self._cone = cones[0] if cones else None
         self._apply(controller)
 
     def _apply(self, controller: TemplateController) -> None:
         controller.set_cylinder(self.active.skill.cylinder)
         controller.set_mapping(self.active.mapping)
+        if self._cone is not None:
+            self._cone.set_reference(self.active.orientation_cone)
         controller.reset()
 
     def raise_event(self, name: str) -> None:

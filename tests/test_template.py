@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
 
@@ -303,3 +306,34 @@ def test_anchor_skill_rejects_bad_transforms(skills) -> None:
     flat = ReferenceDistribution(np.array([0.0, 1.0]), np.zeros((2, 2)), np.repeat(np.eye(2)[None], 2, 0))
     with pytest.raises(InvalidParameterError, match="3-D ReferenceDistribution"):
         transform_reference(flat, np.eye(3), np.zeros(3))
+
+
+def test_orientation_cone_follows_the_active_state(skills) -> None:
+    """A state's orientation_cone becomes the controller's OrientationCone reference on entry; a state without
+    one turns the cone off; templates with cones need such a block (one set per state, not captured)."""
+    from sctqp.control import FixedOrientation, OrientationCone
+
+    approach, lift = skills
+    held = FixedOrientation(np.diag([1.0, -1.0, -1.0]), math.radians(10.0))
+    states = pick_template(approach, lift).states
+    template = SharedControlTemplate(
+        [states[0], dataclasses.replace(states[1], orientation_cone=held)], initial="approach"
+    )
+    cone = OrientationCone(None)
+    controller = SharedController(RobotModel.panda(), approach.cylinder, extra_blocks=[cone])
+    template.attach(controller)
+    assert cone.reference is None
+    template.update(0.3, 0.99, 0.5, approach.cylinder.centers[-1])
+    assert template.active.name == "lift" and cone.reference is held
+    template.raise_event("release")
+    template.update(1.0, 0.2, 0.5, lift.cylinder.centers[10])
+    assert template.active.name == "approach" and cone.reference is None
+    with pytest.raises(InvalidParameterError, match="no OrientationCone block"):
+        SharedControlTemplate(
+            [states[0], dataclasses.replace(states[1], orientation_cone=held)], initial="approach"
+        ).attach(SharedController(RobotModel.panda(), approach.cylinder))
+    capturing = OrientationCone(FixedOrientation(np.eye(3), 0.2), capture_first_tick=True)
+    with pytest.raises(InvalidParameterError, match="captures its first tick"):
+        template.attach(SharedController(RobotModel.panda(), approach.cylinder, extra_blocks=[capturing]))
+    with pytest.raises(InvalidParameterError, match="orientation_cone must be an OrientationReference"):
+        dataclasses.replace(states[1], orientation_cone=np.eye(3))
