@@ -4,7 +4,8 @@ A :class:`TemplateState` owns an input mapping (how the joystick maps to end-eff
 :class:`~sctqp.skill.Skill` (whose cylinder is the state's active constraint), an optional gripper action
 taken on entry, and transitions. A :class:`Transition` fires when its guard holds on the current
 :class:`TemplateContext`; guards are plain callables, and :func:`phase_reached`, :func:`near_end`,
-:func:`time_in_state` and :func:`event` build the usual ones (combine them with :func:`all_of`).
+:func:`time_in_state` and :func:`event` build the usual ones (combine them with :func:`all_of`);
+:func:`grasp_holds` reads the grasp sensor and :func:`visits_at_least` counts retries.
 :class:`SharedControlTemplate` checks the guards of the active state every tick and, on a transition, swaps
 the controller's cylinder and mapping (see :meth:`SharedControlTemplate.attach`).
 
@@ -12,15 +13,17 @@ Object-relative skills: a skill learned in an object's frame is anchored at the 
 :func:`anchor_skill` (its reference distribution moved rigidly, means R mu + t, covariances R Sigma R^T, and
 the KMP rebuilt on it: the same skill as one learned from the moved demonstrations).
 No state need deadlock: :func:`any_of` combines a guard with a time-out fallback, a state's ``back`` names
-the state :meth:`SharedControlTemplate.step_back` returns to, and a ``holds`` state (e.g. the last one)
-ignores the user's commands so the arm holds.
+the state :meth:`SharedControlTemplate.step_back` returns to, a ``holds`` state (e.g. the last one) ignores
+the user's commands so the arm holds, and a ``user_gripper`` state (e.g. a manual fallback) puts the gripper
+on the user's button. :meth:`SharedControlTemplate.untimed_states` lists the states that time alone cannot
+leave (docs/design.md, study).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
@@ -44,10 +47,12 @@ __all__ = [
     "anchor_skill",
     "any_of",
     "event",
+    "grasp_holds",
     "near_end",
     "phase_reached",
     "time_in_state",
     "transform_reference",
+    "visits_at_least",
 ]
 
 
@@ -57,7 +62,9 @@ class TemplateContext:
 
     time: s; time_in_state: s since the state was entered; phase, margin: of the end-effector's section in
     the active state's cylinder; ee_position: (3,) m; events: names raised by the user or the task (e.g. a
-    button press, "grasped") since the state was entered.
+    button press, "grasped") since the state was entered; holding: the grasp sensor (True: the closed gripper
+    holds the object, False: it closed on nothing, None: no verdict, e.g. the gripper is open); visits: how
+    many times each state was entered since the template's reset (the initial state counts once).
     """
 
     time: float
@@ -66,6 +73,8 @@ class TemplateContext:
     margin: float
     ee_position: np.ndarray
     events: frozenset[str] = frozenset()
+    holding: bool | None = None
+    visits: Mapping[str, int] = field(default_factory=dict)
 
 
 Guard = Callable[[TemplateContext], bool]
@@ -131,7 +140,9 @@ class TemplateState:
     ``mapping`` is a :mod:`sctqp.control.input_mapping` object; ``gripper`` is "open", "close" or None (leave
     it); ``transitions`` are checked in order, the first whose guard holds wins (stored as a tuple); ``back``:
     the state :meth:`SharedControlTemplate.step_back` goes to (None: no way back); ``holds``: the arm holds in
-    this state (a supervisor sends the controller a zero command whatever the user does).
+    this state (a supervisor sends the controller a zero command whatever the user does); ``user_gripper``:
+    the user's gripper button opens and closes the gripper in this state (a manual fallback), whatever the
+    condition.
 
     Raises:
         InvalidParameterError: an empty name, a skill or mapping of the wrong type, a transition that is not a
@@ -145,13 +156,16 @@ class TemplateState:
     gripper: GripperAction | None = None
     back: str | None = None
     holds: bool = False
+    user_gripper: bool = False
 
     def __post_init__(self) -> None:
         _name("TemplateState.name", self.name)
         if self.back is not None:
             _name(f"state {self.name!r}: back", self.back)
-        if not isinstance(self.holds, bool):
-            raise InvalidParameterError(f"state {self.name!r}: holds must be a bool, got {self.holds!r}")
+        for flag in ("holds", "user_gripper"):
+            value = getattr(self, flag)
+            if not isinstance(value, bool):
+                raise InvalidParameterError(f"state {self.name!r}: {flag} must be a bool, got {value!r}")
         if not isinstance(self.skill, Skill):
             raise InvalidParameterError(f"state {self.name!r}: skill must be a Skill, got {self.skill!r}")
         if not isinstance(self.mapping, (LinearVelocityMapping, AngularVelocityMapping)):
@@ -211,6 +225,23 @@ def event(name: str) -> Guard:
     """Guard: the event ``name`` was raised since the state was entered."""
     _name("event name", name)
     return lambda context: name in context.events
+
+
+def grasp_holds(expected: bool = True) -> Guard:
+    """Guard: the grasp sensor's verdict (:attr:`TemplateContext.holding`) is ``expected`` (True: the gripper
+    holds the object; False: it closed on nothing). No verdict (None) never fires."""
+    if not isinstance(expected, bool):
+        raise InvalidParameterError(f"grasp_holds: expected must be a bool, got {expected!r}")
+    return lambda context: context.holding is expected
+
+
+def visits_at_least(state: str, count: int) -> Guard:
+    """Guard: ``state`` was entered at least ``count`` times since the template's reset (a retry limit)."""
+    _name("visits_at_least: state", state)
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+        raise InvalidParameterError(f"visits_at_least: count must be an integer >= 1, got {count!r}")
+    limit = int(count)
+    return lambda context: context.visits.get(state, 0) >= limit
 
 
 def _checked_guards(combinator: str, guards: tuple[Guard, ...]) -> tuple[Guard, ...]:
@@ -374,6 +405,7 @@ class SharedControlTemplate:
         self.active: TemplateState = by_name[initial]
         self.entered_at = 0.0
         self.events: set[str] = set()
+        self.visits: dict[str, int] = {}
         self._pending_gripper: GripperAction | None = None
         self.reset()
 
@@ -383,6 +415,7 @@ class SharedControlTemplate:
         self.entered_at = _finite("time", time)
         self.events.clear()
         self.history.clear()
+        self.visits = {self.initial: 1}
         self._pending_gripper = self.active.gripper
         if self._controller is not None:
             self._apply(self._controller)
@@ -421,6 +454,7 @@ class SharedControlTemplate:
         self.active = self._by_name[target]
         self.entered_at = time
         self.events.clear()
+        self.visits[target] = self.visits.get(target, 0) + 1
         self._pending_gripper = self.active.gripper
         self.history.append(change)
         if self._controller is not None:
@@ -434,11 +468,20 @@ class SharedControlTemplate:
             return None
         return self._enter(time, self.active.back, "back")
 
-    def update(self, time: float, phase: float, margin: float, ee_position: np.ndarray) -> StateChange | None:
+    def update(
+        self,
+        time: float,
+        phase: float,
+        margin: float,
+        ee_position: np.ndarray,
+        *,
+        holding: bool | None = None,
+    ) -> StateChange | None:
         """Check the active state's transitions; on one that fires, switch state and return the change.
 
         Args:
-            time: s; phase, margin: of the end-effector's section in the active cylinder; ee_position: (3,) m.
+            time: s; phase, margin: of the end-effector's section in the active cylinder; ee_position: (3,) m;
+            holding: the grasp sensor (:attr:`TemplateContext.holding`).
         """
         context = TemplateContext(
             time=time,
@@ -447,8 +490,33 @@ class SharedControlTemplate:
             margin=margin,
             ee_position=ee_position,
             events=frozenset(self.events),
+            holding=holding,
+            visits=self.visits,
         )
         for transition in self.active.transitions:
             if transition.guard(context):
                 return self._enter(time, transition.target, transition.description)
         return None
+
+    def untimed_states(self, horizon: float) -> list[str]:
+        """The states that time alone cannot leave within ``horizon`` s: no transition fires after ``horizon``
+        s in the state for some grasp verdict (None, True, False), with no event, phase 0, margin -inf and
+        the end effector far from everything. A well-built template lists only its final state (holding the
+        object) and states the user is in charge of (``user_gripper`` and not ``holds``)."""
+        horizon = _finite("horizon", horizon)
+        stuck = []
+        for state in self.states:
+            for holding in (None, True, False):
+                context = TemplateContext(
+                    time=horizon,
+                    time_in_state=horizon,
+                    phase=0.0,
+                    margin=-math.inf,
+                    ee_position=np.full(3, 1e3),
+                    holding=holding,
+                    visits={name: 1 for name in self._by_name},
+                )
+                if not any(transition.guard(context) for transition in state.transitions):
+                    stuck.append(state.name)
+                    break
+        return stuck

@@ -18,6 +18,7 @@ from sctqp.control.controller import ControllerConfig, SharedController
 from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.demos import DemonstrationSet, load_example_demonstrations
 from sctqp.errors import InvalidParameterError
+from sctqp.learning import KMP, ReferenceDistribution
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim.loop import ClosedLoop, User
@@ -42,9 +43,11 @@ from sctqp.template import (
     anchor_skill,
     any_of,
     event,
+    grasp_holds,
     near_end,
     phase_reached,
     time_in_state,
+    visits_at_least,
 )
 
 __all__ = [
@@ -52,15 +55,21 @@ __all__ = [
     "BOTTLE_HEIGHT",
     "BOTTLE_NOMINAL_BASE",
     "BOTTLE_RADIUS",
+    "CLOSE_TIME",
+    "GRASP_ATTEMPTS",
+    "GRASP_MIN_OPENING",
     "GRASP_OFFSET",
     "LIFT_HEIGHT",
+    "OPEN_TIME",
     "PICK_SKILLS",
     "PREGRASP_OFFSET",
+    "STATE_TIMEOUT",
     "PandaSetup",
     "build_panda_setup",
     "build_pick_states",
     "build_pick_template",
     "load_pick_demonstrations",
+    "manual_skill",
     "pick_skills",
     "scripted_users",
 ]
@@ -82,8 +91,17 @@ PICK_SKILLS = ("approach", "descend", "lift")
 GOAL_TOLERANCE = 0.008
 FALLBACK_TIME = 4.0
 FALLBACK_TOLERANCE = 0.02
-#: The gripper closes for this long (s) before the lift starts.
+#: The gripper closes for this long (s) before the grasp sensor is read; release opens it for OPEN_TIME s.
 CLOSE_TIME = 0.8
+OPEN_TIME = 0.6
+#: A moving state (approach, descend, lift) hands over to the manual fallback after this long (s).
+STATE_TIMEOUT = 9.0
+#: Grasps tried before the manual fallback.
+GRASP_ATTEMPTS = 2
+#: The grasp holds the bottle when the closed fingers stay at least this far apart (m, both fingers).
+GRASP_MIN_OPENING = 0.8 * 2 * BOTTLE_RADIUS
+#: Standard deviation (m) of the manual fallback's tube (its sections are metres wide).
+MANUAL_TUBE_SIGMA = 2.5
 
 
 @dataclass
@@ -200,12 +218,33 @@ def pick_skills(seed: int = 0) -> dict[str, Skill]:
     return _learn_pick_skills(np.random.default_rng(seed))
 
 
-def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> SharedControlTemplate:
-    """The pick template on anchored ``skills``: approach, descend, grasp, lift, hold.
+def manual_skill() -> Skill:
+    """The manual fallback's skill: a vertical tube about 5 m wide through the workspace (it never
+    constrains the arm; the controller keeps its joint limits and speed bound)."""
+    return _manual_skill()
 
-    Every goal guard has a fallback (:data:`FALLBACK_TIME`, :data:`FALLBACK_TOLERANCE`), every state but
-    approach a "back" state, and ``hold`` holds the arm. ``user_gripper`` (condition C1): no gripper actions;
-    the user's "gripper_closed" event in descend starts the lift, "gripper_opened" returns to descend.
+
+@functools.lru_cache(maxsize=1)
+def _manual_skill() -> Skill:
+    phases = np.linspace(0.0, 1.0, 11)
+    centres = np.column_stack([np.full(11, 0.4), np.zeros(11), np.linspace(-2.0, 3.0, 11)])
+    covariances = np.repeat((MANUAL_TUBE_SIGMA**2 * np.eye(3))[None], 11, axis=0)
+    kmp = KMP(ReferenceDistribution(phases, centres, covariances), covariance_scale=1.0)
+    return Skill(kmp, n_sections=11, name="manual")
+
+
+def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> SharedControlTemplate:
+    """The pick template on anchored ``skills``: approach, descend, grasp, lift, hold, with grasp
+    verification (release, retry) and a manual fallback.
+
+    Every goal guard has a fallback (:data:`FALLBACK_TIME`, :data:`FALLBACK_TOLERANCE`) and every moving
+    state a time-out (:data:`STATE_TIMEOUT`) to ``manual``; ``grasp`` waits :data:`CLOSE_TIME` and then
+    lifts if the grasp sensor says the gripper holds the object, else ``release`` opens the gripper and the
+    template retries from ``approach``, at most :data:`GRASP_ATTEMPTS` grasps, then hands over to
+    ``manual`` (a workspace-wide tube, the gripper on the user's button: the user finishes the task). A
+    grasp lost in lift or hold also goes to ``release``; ``hold`` holds the arm. ``user_gripper`` (condition
+    C1): the user's "gripper_closed" event in descend starts the grasp check, "gripper_opened" in lift or
+    hold returns to descend.
     """
     approach, descend, lift = skills["approach"], skills["descend"], skills["lift"]
     world = LinearVelocityMapping("world")
@@ -216,9 +255,16 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
             all_of(time_in_state(FALLBACK_TIME), near_end(skill, FALLBACK_TOLERANCE)),
         )
 
-    to_descend = Transition("descend", arrived(approach), "above the object")
+    timeout = Transition("manual", time_in_state(STATE_TIMEOUT), "time-out: the user takes over")
+    lost = Transition("release", grasp_holds(False), "the gripper holds nothing")
     states = [
-        TemplateState("approach", approach, world, [to_descend], gripper=None if user_gripper else "open"),
+        TemplateState(
+            "approach",
+            approach,
+            world,
+            [Transition("descend", arrived(approach), "above the object"), timeout],
+            gripper=None if user_gripper else "open",
+        ),
     ]
     if user_gripper:
         states += [
@@ -226,28 +272,23 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
                 "descend",
                 descend,
                 world,
-                [Transition("lift", event("gripper_closed"), "the user closed the gripper")],
+                [Transition("grasp", event("gripper_closed"), "the user closed the gripper"), timeout],
                 back="approach",
             ),
             TemplateState(
-                "lift",
-                lift,
+                "grasp",
+                descend,
                 world,
                 [
                     Transition("descend", event("gripper_opened"), "the user opened the gripper"),
-                    Transition("hold", arrived(lift), "lifted"),
+                    Transition("lift", all_of(time_in_state(CLOSE_TIME), grasp_holds()), "object held"),
+                    Transition("release", time_in_state(CLOSE_TIME), "the gripper holds nothing"),
                 ],
                 back="descend",
-            ),
-            TemplateState(
-                "hold",
-                lift,
-                world,
-                [Transition("descend", event("gripper_opened"), "the user opened the gripper")],
-                back="lift",
                 holds=True,
             ),
         ]
+        opened = [Transition("descend", event("gripper_opened"), "the user opened the gripper")]
     else:
         states += [
             TemplateState(
@@ -255,8 +296,10 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
                 descend,
                 world,
                 [
+                    Transition("release", event("bumped"), "the hand bumped into the object"),
                     Transition("grasp", arrived(descend), "fingers around the object"),
                     Transition("grasp", event("gripper"), "the user asked to grasp"),
+                    timeout,
                 ],
                 gripper="open",
                 back="approach",
@@ -265,12 +308,40 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
                 "grasp",
                 descend,
                 world,
-                [Transition("lift", time_in_state(CLOSE_TIME), "gripper closed")],
+                [
+                    Transition("lift", all_of(time_in_state(CLOSE_TIME), grasp_holds()), "object held"),
+                    Transition("release", time_in_state(CLOSE_TIME), "the gripper holds nothing"),
+                ],
                 gripper="close",
                 back="descend",
                 holds=True,
             ),
-            TemplateState("lift", lift, world, [Transition("hold", arrived(lift), "lifted")], back="descend"),
-            TemplateState("hold", lift, world, back="lift", holds=True),
         ]
+        opened = []
+    states += [
+        TemplateState(
+            "lift",
+            lift,
+            world,
+            [*opened, lost, Transition("hold", arrived(lift), "lifted"), timeout],
+            back="descend",
+        ),
+        TemplateState("hold", lift, world, [*opened, lost], back="lift", holds=True),
+        TemplateState(
+            "release",
+            descend,
+            world,
+            [
+                Transition(
+                    "manual",
+                    all_of(time_in_state(OPEN_TIME), visits_at_least("release", GRASP_ATTEMPTS)),
+                    "grasp failed again: the user takes over",
+                ),
+                Transition("approach", time_in_state(OPEN_TIME), "retry the grasp"),
+            ],
+            gripper="open",
+            holds=True,
+        ),
+        TemplateState("manual", manual_skill(), world, user_gripper=True, back="approach"),
+    ]
     return SharedControlTemplate(states, initial="approach")

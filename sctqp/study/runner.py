@@ -83,6 +83,7 @@ COLUMNS = (
     "final_state",
     "states",
     "corrections",
+    "fallbacks",
     "simulated_s",
     "wall_s",
     "max_time",

@@ -35,7 +35,13 @@ from sctqp.cylinder import GeneralizedCylinder
 from sctqp.errors import InvalidParameterError
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
-from sctqp.sim.scenarios import PICK_SKILLS, build_pick_states, load_pick_demonstrations, pick_skills
+from sctqp.sim.scenarios import (
+    GRASP_MIN_OPENING,
+    PICK_SKILLS,
+    build_pick_states,
+    load_pick_demonstrations,
+    pick_skills,
+)
 from sctqp.sim.scene import MujocoArm
 from sctqp.skill import Skill
 from sctqp.study.tasks import (
@@ -84,6 +90,8 @@ REFERENCE_LOOKAHEAD = 0.02
 #: would keep a cooperative user about 2 mm short of the goal).
 CAP_MARGIN = 0.0005
 User = Callable[[PersonView], UserOutput]
+#: A contact force (N) between the arm and the bottle from which the template hears a "bumped" event.
+BUMP_FORCE = 2.0
 
 
 def study_config(dt: float) -> ControllerConfig:
@@ -137,6 +145,7 @@ class TrialResult:
     states: list[str] = field(default_factory=list)
     simulated_s: float = 0.0
     corrections: int = 0
+    fallbacks: int = 0
 
     def row(self) -> dict[str, object]:
         """The scalar fields, for a CSV row."""
@@ -284,6 +293,7 @@ def run_trial(
     state_since = 0.0
     longest_state = 0.0
     correcting_skill: Skill | None = None
+    bottle_touched = False
     last_correction = -math.inf
     force = np.zeros(6)
     previous = arm.ee_position()
@@ -317,7 +327,7 @@ def run_trial(
             if interface == "2axis":
                 joystick_mode = "z" if joystick_mode == "xy" else "xy"
         if "gripper" in buttons:
-            if user_gripper:
+            if user_gripper or (template is not None and template.active.user_gripper):
                 if gripper.target > 0.5 * (gripper.open_opening + gripper.closed_opening):
                     gripper.close()
                     if template is not None:
@@ -332,7 +342,12 @@ def run_trial(
             if template.step_back(t) is not None:
                 entered.append(template.active.name)
                 state_since = t
-        if "correct" in buttons and condition == "C3" and template is not None:
+        if (
+            "correct" in buttons
+            and condition == "C3"
+            and template is not None
+            and not template.active.user_gripper
+        ):
             if correcting_skill is None:
                 correcting_skill = template.active.skill
                 query = controller.last_query
@@ -352,10 +367,16 @@ def run_trial(
             query = controller.last_query
             phase = 0.0 if query is None else float(query.phase)
             margin = 1.0 if query is None else float(query.margin)
-            change = template.update(t, phase, margin, position)
+            change = template.update(
+                t, phase, margin, position, holding=_holding(gripper, view, bottle_touched)
+            )
             if change is not None:
                 entered.append(change.target)
                 state_since = t
+                if correcting_skill is not None:  # a time-out while correcting: the correction stays applied
+                    correcting_skill.end_correction()
+                    correcting_skill = None
+                    controller.set_cylinder(template.active.skill.cylinder)
             action = template.take_gripper_action()
             if action == "open":
                 gripper.open()
@@ -392,7 +413,7 @@ def run_trial(
             query = controller.last_query
             if query is not None and query.level > 1.0:
                 depth = max(depth, math.hypot(*query.local) * (1.0 - 1.0 / query.level))
-        contact_now = False
+        contact_now = bottle_touched = False
         for i in range(data.ncon):
             contact = data.contact[i]
             g1, g2 = int(contact.geom1), int(contact.geom2)
@@ -400,8 +421,11 @@ def run_trial(
                 continue
             other = g2 if arm_geoms[g1] else g1
             if other == bottle_geom:
+                bottle_touched = True
                 mujoco.mj_contactForce(model, data, i, force)
                 peak_force = max(peak_force, abs(float(force[0])))
+                if template is not None and abs(float(force[0])) >= BUMP_FORCE:
+                    template.raise_event("bumped")
             else:
                 contact_now = True
                 if other == box_geom:
@@ -448,7 +472,16 @@ def run_trial(
         states=entered,
         simulated_s=simulated,
         corrections=corrections,
+        fallbacks=entered.count("manual"),
     )
+
+
+def _holding(gripper: object, view: PersonView, bottle_touched: bool) -> bool | None:
+    """The grasp sensor: None while the gripper is commanded open, else whether the closed fingers hold the
+    bottle (they touch it and stay at least GRASP_MIN_OPENING apart)."""
+    if gripper.target > 0.5 * (gripper.open_opening + gripper.closed_opening):  # type: ignore[attr-defined]
+        return None
+    return bottle_touched and view.gripper_opening >= GRASP_MIN_OPENING
 
 
 def _device_command(raw: object, joystick_mode: str) -> object:

@@ -57,7 +57,8 @@ TASK_KINDS = ("pick", "pick_obstacle")
 #: The pick intent's phases in order: reach above the bottle, go down to the grasp, grip, lift, done (rest).
 PHASES = ("above", "down", "grip", "lift", "done")
 
-#: Displayed template state -> the phase a person infers from it (states not listed are ignored).
+#: Displayed template state -> the phase a person infers from it (states not listed are ignored). "manual"
+#: (the template handed over): the person starts the pick again from above the object, by themselves.
 DEFAULT_STATE_PHASES: Mapping[str, str] = {
     "approach": "above",
     "descend": "down",
@@ -65,6 +66,7 @@ DEFAULT_STATE_PHASES: Mapping[str, str] = {
     "lift": "lift",
     "hold": "done",
     "done": "done",
+    "manual": "above",
 }
 
 #: Extents (m) assumed for the target when the view gives none: the bundled scene's bottle.
