@@ -32,7 +32,7 @@ from sctqp.control.controller import ControllerConfig, SharedController
 from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.control.settings import CapSettings, CylinderRowSettings
 from sctqp.cylinder import GeneralizedCylinder
-from sctqp.errors import InvalidParameterError
+from sctqp.errors import InvalidParameterError, SctqpError
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim.scenarios import (
@@ -90,6 +90,10 @@ REFERENCE_LOOKAHEAD = 0.02
 #: would keep a cooperative user about 2 mm short of the goal).
 CAP_MARGIN = 0.0005
 User = Callable[[PersonView], UserOutput]
+#: C3: a correction step every CORRECTION_PERIOD s; the bump restarts at the arm once the arm's mean point is
+#: CORRECTION_RECENTRE m from the bump's centre.
+CORRECTION_PERIOD = 0.02
+CORRECTION_RECENTRE = 0.03
 #: A contact force (N) between the arm and the bottle from which the template hears a "bumped" event.
 BUMP_FORCE = 2.0
 
@@ -295,6 +299,7 @@ def run_trial(
     correcting_skill: Skill | None = None
     bottle_touched = False
     last_correction = -math.inf
+    correction_phase = 0.0
     force = np.zeros(6)
     previous = arm.ee_position()
     n_ticks = round(max_time * control_rate)
@@ -351,7 +356,8 @@ def run_trial(
             if correcting_skill is None:
                 correcting_skill = template.active.skill
                 query = controller.last_query
-                correcting_skill.begin_correction(min(max(0.0 if query is None else query.phase, 0.0), 1.0))
+                correction_phase = min(max(0.0 if query is None else float(query.phase), 0.0), 1.0)
+                correcting_skill.begin_correction(correction_phase)
                 last_correction = -math.inf
                 corrections += 1
             else:
@@ -388,19 +394,14 @@ def run_trial(
         if condition == "auto" and template is not None:
             sent, sent_time = _reference_command(controller, position), t
         if correcting_skill is not None:
-            if t - last_correction >= 0.02 - 1e-12:
+            # correction by driving: the user's command moves the arm, its part across the path bends the
+            # path at the arm (the moving wall carries the arm along); design-study.md
+            if t - last_correction >= CORRECTION_PERIOD - 1e-12:
                 step = 0.0 if not math.isfinite(last_correction) else t - last_correction
-                device = command if isinstance(command, np.ndarray) else None
-                u = np.zeros(3) if device is None or not np.all(np.isfinite(device)) else device
-                # the arm holds on the tube it had when the correction began (the deformed tube is shown
-                # and takes over when the correction ends): a correction at the arm's own phase would
-                # otherwise drag the arm along with its moving wall
-                try:
-                    correcting_skill.correct(np.clip(u, -1.0, 1.0), step)
-                except Exception:  # a refused step keeps the skill as it was, like CorrectionSupervisor
-                    pass
+                correction_phase = _steer_correction(
+                    correcting_skill, controller, command, step, correction_phase
+                )
                 last_correction = t
-            sent, sent_time = np.zeros(3), t
         elif template is not None and template.holding:
             sent, sent_time = np.zeros(3), t
         result = controller.step(q, sent, sent_time, t)
@@ -474,6 +475,48 @@ def run_trial(
         corrections=corrections,
         fallbacks=entered.count("manual"),
     )
+
+
+def _steer_correction(
+    skill: Skill, controller: SharedController, command: object, step: float, centre_phase: float
+) -> float:
+    """One step (``step`` s) of C3's correction by driving; returns the correction's centre phase.
+
+    The command's part across the path's tangent at the arm deforms the skill's mean there (the active
+    correction, restarted at the arm's phase when its centre has fallen CORRECTION_RECENTRE m behind), and
+    the controller gets the deformed cylinder with its section velocity, so the wall carries the arm; the
+    command itself still moves the arm (along the path). A refused step keeps the skill as it was."""
+    device = command if isinstance(command, np.ndarray) else None
+    if device is None or device.shape != (3,) or not np.all(np.isfinite(device)):
+        return centre_phase
+    u = np.clip(device, -1.0, 1.0)
+    query = controller.last_query
+    phase = centre_phase if query is None else min(max(float(query.phase), 0.0), 1.0)
+    means = skill.kmp.predict_mean(np.array([max(phase - 0.01, 0.0), min(phase + 0.01, 1.0), centre_phase]))
+    here = skill.kmp.predict_mean(np.array([phase]))[0]
+    tangent = means[1] - means[0]
+    length = float(np.linalg.norm(tangent))
+    if length > 1e-9:
+        tangent /= length
+        u = u - float(u @ tangent) * tangent
+    try:
+        if float(np.linalg.norm(here - means[2])) > CORRECTION_RECENTRE:
+            skill.end_correction()
+            skill.begin_correction(phase)
+            centre_phase = phase
+        skill.correct(u, step)
+        velocity = skill.section_velocity(phase, step) if step > 0.0 else None
+        if velocity is not None:
+            limit = 0.9 * (controller.config.objective.slack_max - controller.config.rows.recovery_speed)
+            speed = float(np.linalg.norm(velocity))
+            if not math.isfinite(speed):
+                velocity = None
+            elif speed > limit:
+                velocity = velocity * (limit / speed)
+        controller.set_cylinder(skill.cylinder, velocity)
+    except SctqpError:  # a refused step keeps the skill as it was, like CorrectionSupervisor
+        pass
+    return centre_phase
 
 
 def _holding(gripper: object, view: PersonView, bottle_touched: bool) -> bool | None:
