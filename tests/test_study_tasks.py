@@ -21,6 +21,7 @@ from sctqp.study.tasks import (
     PREGRASP_OFFSET,
     sample_task,
 )
+from sctqp.sim.scenarios import STATE_TIMEOUT
 from sctqp.study.trial import (
     DEADLOCK_TIME,
     _device_command,
@@ -91,7 +92,7 @@ def test_t1_succeeds_in_closed_loop(condition: str) -> None:
     assert result.path_length > 0.3 and result.effort > 1.0
     expected = {
         "C0": [],
-        "C1": ["approach", "descend", "lift"],
+        "C1": ["approach", "descend", "grasp", "lift"],
         "C2": ["approach", "descend", "grasp", "lift"],
         "auto": ["approach", "descend", "grasp", "lift"],
     }
@@ -118,13 +119,15 @@ def test_perception_error_displaces_the_template_not_the_bottle() -> None:
 
 
 @pytest.mark.parametrize("command", [np.zeros(3), None])
-def test_a_user_that_does_nothing_ends_by_timeout_with_a_deadlock(command: np.ndarray | None) -> None:
+def test_a_user_that_does_nothing_is_handed_the_arm_by_the_time_out(command: np.ndarray | None) -> None:
     result = run_trial("T1", "C2", lambda view: UserOutput(command), seed=0, max_time=12.0)
     assert not result.success
     assert result.simulated_s == pytest.approx(12.0)
     assert result.time_s == pytest.approx(12.0)
-    assert result.deadlock and result.longest_state_s > DEADLOCK_TIME
-    assert result.final_state == "approach" and result.path_length < 0.001
+    # approach times out into the manual fallback: no state lasted DEADLOCK_TIME
+    assert result.states == ["approach", "manual"] and result.fallbacks == 1
+    assert not result.deadlock and result.longest_state_s == pytest.approx(STATE_TIMEOUT, abs=0.02)
+    assert result.final_state == "manual" and result.path_length < 0.001
 
 
 def test_after_the_last_state_the_arm_holds_whatever_the_user_pushes() -> None:
@@ -293,8 +296,9 @@ def test_touching_the_box_of_t3_ends_the_trial_as_a_failure() -> None:
     assert "box" in user.views[0].objects and user.views[0].object_sizes["box"][2] == pytest.approx(0.5)
 
 
-def test_correct_button_deforms_the_skill_while_the_arm_holds() -> None:
-    """C3 on T3: "correct" toggles the correction mode; meanwhile the command moves the tube, not the arm."""
+def test_correct_button_bends_the_path_and_the_arm_follows() -> None:
+    """C3 on T3: "correct" toggles the correction mode; meanwhile the command across the path bends the
+    path at the arm and the arm moves with it (correction by driving)."""
 
     class CorrectsUpwards(GoalUser):
         def __call__(self, view: PersonView) -> UserOutput:
@@ -306,19 +310,15 @@ def test_correct_button_deforms_the_skill_while_the_arm_holds() -> None:
             return UserOutput(up) if 20 < tick < 120 else output
 
     user = CorrectsUpwards(False)
-    result = run_trial("T3", "C3", user, seed=3, max_time=8.0)
+    result = run_trial("T3", "C3", user, seed=3, max_time=3.0)
     assert result.corrections == 1
     correcting = [view for view in user.views if view.correcting]
     assert 95 <= len(correcting) <= 101
-    held = np.array([view.ee_position for view in correcting])
-    assert np.linalg.norm(held - held[0], axis=1).max() < 0.001
+    rise = correcting[-1].ee_position[2] - correcting[0].ee_position[2]
+    assert rise > 0.04  # about the correction speed (0.1 m/s) for 1 s, less the tube's slack
     assert not user.views[-1].correcting
-    # after the correction the arm moves again under the user's command (the deformed tube now enforced;
-    # this user then heads for the goal through the box, so the trial ends on the collision)
-    after = np.array([view.ee_position for view in user.views if view.time > 1.25])
-    assert np.linalg.norm(after[-1] - held[-1]) > 0.01
-    # the same user in C2: "correct" is ignored and the arm moves up meanwhile
+    # the bent path is kept: after the correction the hand stays above where the learned tube allows
     plain = CorrectsUpwards(False)
-    run_trial("T3", "C2", plain, seed=3, max_time=1.5)
+    run_trial("T3", "C2", plain, seed=3, max_time=3.0)
     assert not any(view.correcting for view in plain.views)
-    assert plain.views[110].ee_position[2] - plain.views[30].ee_position[2] > 0.01
+    assert correcting[-1].ee_position[2] - plain.views[len(correcting) + 20].ee_position[2] > 0.02

@@ -150,11 +150,17 @@ def test_pick_template_has_a_way_back_and_a_fallback_in_every_state(approach_ski
     template, _ = build_pick_template(
         Skill(approach_skill.kmp.copy(), name="approach"), rng=np.random.default_rng(6)
     )
+    by_name = {state.name: state for state in template.states}
     for state in template.states:
         if state.name != "approach":
             assert state.back is not None, state.name
-        assert state.holds or state.transitions, state.name
-    assert template.states[-1].holds
+        # every state moves on, holds the arm, or is the manual fallback the user is in charge of
+        assert state.holds or state.transitions or state.user_gripper, state.name
+    assert by_name["hold"].holds
+    assert by_name["manual"].user_gripper and not by_name["manual"].holds
+    # time alone leaves every state within 10 s, but the final one holding the bottle and the fallback
+    assert set(template.untimed_states(10.0)) == {"hold", "manual"}
+    assert by_name["manual"].skill.cylinder.levels(np.array([[0.6, 0.0, 0.05], [0.2, -0.5, 0.8]])).max() < 0.5
 
 
 class _ArrayRaises:

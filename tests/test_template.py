@@ -303,3 +303,58 @@ def test_anchor_skill_rejects_bad_transforms(skills) -> None:
     flat = ReferenceDistribution(np.array([0.0, 1.0]), np.zeros((2, 2)), np.repeat(np.eye(2)[None], 2, 0))
     with pytest.raises(InvalidParameterError, match="3-D ReferenceDistribution"):
         transform_reference(flat, np.eye(3), np.zeros(3))
+
+
+def test_grasp_holds_and_visits_at_least_read_the_context() -> None:
+    from sctqp.template import TemplateContext, grasp_holds, visits_at_least
+
+    def context(holding: bool | None, visits: dict[str, int]) -> TemplateContext:
+        return TemplateContext(0.0, 0.0, 0.0, 1.0, np.zeros(3), holding=holding, visits=visits)
+
+    assert grasp_holds()(context(True, {})) and not grasp_holds()(context(None, {}))
+    assert grasp_holds(False)(context(False, {})) and not grasp_holds(False)(context(None, {}))
+    assert visits_at_least("release", 2)(context(None, {"release": 2}))
+    assert not visits_at_least("release", 2)(context(None, {"release": 1}))
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(InvalidParameterError, match="count"):
+            visits_at_least("release", bad)
+    with pytest.raises(InvalidParameterError, match="expected"):
+        grasp_holds(1)  # type: ignore[arg-type]
+
+
+def test_pick_template_verifies_the_grasp_retries_then_falls_back() -> None:
+    from sctqp.sim.scenarios import GRASP_ATTEMPTS, OPEN_TIME, build_pick_states, pick_skills
+
+    template = build_pick_states(dict(pick_skills(0)), user_gripper=False)
+    goal = template.active.skill.cylinder.centers[-1]
+    t = 0.0
+
+    def tick(holding: bool | None = None, position: np.ndarray | None = None) -> str:
+        nonlocal t
+        t += 0.01
+        template.update(t, 1.0, 1.0, goal if position is None else position, holding=holding)
+        return template.active.name
+
+    for attempt in range(1, GRASP_ATTEMPTS + 1):
+        assert tick() == "descend"
+        goal = template.active.skill.cylinder.centers[-1]
+        assert tick() == "grasp" and template.take_gripper_action() == "close"
+        while template.active.name == "grasp":
+            tick(holding=False)  # the fingers closed on nothing
+        assert template.active.name == "release" and template.take_gripper_action() == "open"
+        assert template.visits["release"] == attempt
+        t += OPEN_TIME
+        name = tick(holding=None)
+        goal = template.active.skill.cylinder.centers[-1]
+        assert name == ("manual" if attempt == GRASP_ATTEMPTS else "approach")
+    assert template.active.user_gripper and not template.holding
+    # a grasp that holds lifts; losing the object in lift releases it instead of holding air
+    template.reset()
+    goal = template.active.skill.cylinder.centers[-1]
+    tick()
+    goal = template.active.skill.cylinder.centers[-1]
+    tick()
+    while template.active.name == "grasp":
+        tick(holding=True)
+    assert template.active.name == "lift"
+    assert tick(holding=False) == "release"

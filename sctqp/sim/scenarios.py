@@ -239,8 +239,8 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
 
     Every goal guard has a fallback (:data:`FALLBACK_TIME`, :data:`FALLBACK_TOLERANCE`) and every moving
     state a time-out (:data:`STATE_TIMEOUT`) to ``manual``; ``grasp`` waits :data:`CLOSE_TIME` and then
-    lifts if the grasp sensor says the gripper holds the object, else ``release`` opens the gripper and the
-    template retries from ``approach``, at most :data:`GRASP_ATTEMPTS` grasps, then hands over to
+    lifts unless the grasp sensor says the gripper holds nothing (no sensor, ``holding`` None: it lifts);
+    then ``release`` opens the gripper and the template retries from ``approach``, at most :data:`GRASP_ATTEMPTS` grasps, then hands over to
     ``manual`` (a workspace-wide tube, the gripper on the user's button: the user finishes the task). A
     grasp lost in lift or hold also goes to ``release``; ``hold`` holds the arm. ``user_gripper`` (condition
     C1): the user's "gripper_closed" event in descend starts the grasp check, "gripper_opened" in lift or
@@ -281,8 +281,12 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
                 world,
                 [
                     Transition("descend", event("gripper_opened"), "the user opened the gripper"),
-                    Transition("lift", all_of(time_in_state(CLOSE_TIME), grasp_holds()), "object held"),
-                    Transition("release", time_in_state(CLOSE_TIME), "the gripper holds nothing"),
+                    Transition(
+                        "release",
+                        all_of(time_in_state(CLOSE_TIME), grasp_holds(False)),
+                        "the gripper holds nothing",
+                    ),
+                    Transition("lift", time_in_state(CLOSE_TIME), "gripper closed"),
                 ],
                 back="descend",
                 holds=True,
@@ -309,8 +313,12 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
                 descend,
                 world,
                 [
-                    Transition("lift", all_of(time_in_state(CLOSE_TIME), grasp_holds()), "object held"),
-                    Transition("release", time_in_state(CLOSE_TIME), "the gripper holds nothing"),
+                    Transition(
+                        "release",
+                        all_of(time_in_state(CLOSE_TIME), grasp_holds(False)),
+                        "the gripper holds nothing",
+                    ),
+                    Transition("lift", time_in_state(CLOSE_TIME), "gripper closed"),
                 ],
                 gripper="close",
                 back="descend",
@@ -340,6 +348,7 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
                 Transition("approach", time_in_state(OPEN_TIME), "retry the grasp"),
             ],
             gripper="open",
+            back="approach",
             holds=True,
         ),
         TemplateState("manual", manual_skill(), world, user_gripper=True, back="approach"),
