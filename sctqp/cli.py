@@ -376,14 +376,19 @@ def _run_correction(setup: Any) -> tuple[Any, Any]:
 def _run_pick(setup: Any, approach: Any, rng: np.random.Generator) -> tuple[Any, list, Any, float]:
     """The pick template (approach, descend, grasp, lift, hold) on the arm and the scene's bottle."""
     from sctqp.sim.scenarios import build_pick_template
+    from sctqp.sim.users import PersonViewUser
     from sctqp.skill import Skill
+    from sctqp.study.users import PickIntent
     from sctqp.supervisors import TemplateSupervisor
 
     approach = Skill(approach.kmp.copy(), name="approach")
     approach.reset_corrections()
     template, skills = build_pick_template(approach, rng=rng)
     template.attach(setup.controller)
-    supervisor = TemplateSupervisor(template, setup.users["along_directrix"], gripper=setup.arm.gripper)
+    # a goal-directed person who sees the hand, the gripper and the bottle (never the tube) and knows the
+    # system closes the gripper: the study's unimpaired user
+    person = PersonViewUser(PickIntent(automatic_gripper=True), setup.arm, template)
+    supervisor = TemplateSupervisor(template, person, gripper=setup.arm.gripper)
     bottle = setup.arm.data.body("bottle")
     start_height = float(bottle.xpos[2])
     rollout = setup.loop.run(supervisor, 10.0, q0=setup.q_start)

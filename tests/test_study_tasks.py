@@ -13,6 +13,7 @@ from sctqp.errors import InvalidParameterError
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim.loop import ClosedLoop
+from sctqp.sim.scenarios import STATE_TIMEOUT
 from sctqp.sim.scene import MujocoArm
 from sctqp.skill import Skill
 from sctqp.study.tasks import (
@@ -21,7 +22,6 @@ from sctqp.study.tasks import (
     PREGRASP_OFFSET,
     sample_task,
 )
-from sctqp.sim.scenarios import STATE_TIMEOUT
 from sctqp.study.trial import (
     DEADLOCK_TIME,
     _device_command,
@@ -322,3 +322,42 @@ def test_correct_button_bends_the_path_and_the_arm_follows() -> None:
     run_trial("T3", "C2", plain, seed=3, max_time=3.0)
     assert not any(view.correcting for view in plain.views)
     assert correcting[-1].ee_position[2] - plain.views[len(correcting) + 20].ee_position[2] > 0.02
+
+
+def _study_user(seed: int, task_kind: str = "pick"):
+    from sctqp.study.users import SampledUser, make_user
+
+    user = make_user("none", "3-axis", np.random.default_rng(seed), task_kind, automatic_gripper=True)
+    return SampledUser(user)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_t2_at_5_cm_retries_the_missed_grasp_then_the_user_finishes_it_by_hand(seed: int) -> None:
+    """The template anchored 5 cm off misses the bottle: the grasp check (or the bump in descend) releases,
+    retries once, then hands the arm over (manual); nothing deadlocks and the user lifts the bottle."""
+    result = run_trial("T2", "C2", _study_user(seed), seed, perception_error=0.05)
+    assert not result.deadlock and result.longest_state_s < DEADLOCK_TIME
+    assert result.states.count("release") == 2 and result.states[-1] == "manual"
+    assert result.fallbacks == 1
+    assert result.success and result.lift >= 0.1 and result.tilt_deg < 20.0
+
+
+def test_t3_in_c3_a_cooperative_user_bends_the_path_over_the_box() -> None:
+    """C3 on T3 (severity none, seeds 0-2): with the correction mode the hand gets past the box's far face,
+    above its top, in approach, without touching it."""
+    for seed in range(3):
+        views: list[PersonView] = []
+        inner = _study_user(seed, "pick_obstacle")
+
+        def user(view: PersonView, inner=inner, views=views) -> UserOutput:
+            views.append(view)
+            return inner(view)
+
+        result = run_trial("T3", "C3", user, seed, max_time=9.0)
+        box = views[0].objects["box"]
+        far_face = box[0] + 0.5 * views[0].object_sizes["box"][0]
+        top = float(box[2] + views[0].object_sizes["box"][2])  # the part above the table
+        past = [v for v in views if v.state == "approach" and v.ee_position[0] > far_face]
+        assert past, (seed, result)
+        assert min(v.ee_position[2] for v in past) > top
+        assert result.corrections >= 1 and not result.touched_box

@@ -284,7 +284,8 @@ def run_trial(
     finger_joints = [model.joint(n).qposadr[0] for n in ("panda_finger_joint1", "panda_finger_joint2")]
     sizes = {"bottle": np.array([2 * BOTTLE_RADIUS, 2 * BOTTLE_RADIUS, BOTTLE_HEIGHT])}
     if setup.box is not None:
-        sizes["box"] = 2.0 * np.asarray(BOX_HALF_SIZE)
+        # what a person sees of the box: its part above the table (it stands sunk into the table)
+        sizes["box"] = np.array([2.0 * BOX_HALF_SIZE[0], 2.0 * BOX_HALF_SIZE[1], setup.box[1]])
     start_base_z = float(bottle_base(arm)[2])
 
     joystick_mode = "xy" if interface == "2axis" else "xyz"
