@@ -293,7 +293,11 @@ def test_touching_the_box_of_t3_ends_the_trial_as_a_failure() -> None:
     result = run_trial("T3", "C0", user, seed=0, max_time=10.0)
     assert result.touched_box and result.collisions >= 1 and not result.success
     assert result.time_s < 3.0
-    assert "box" in user.views[0].objects and user.views[0].object_sizes["box"][2] == pytest.approx(0.5)
+    assert "box" in user.views[0].objects
+    # the user sees the part of the box above the table: its top is 2 cm above the approach path's middle
+    path = pick_skills(0)["approach"].cylinder.centers + np.asarray(BOTTLE_NOMINAL_BASE)
+    top = float(path[path.shape[0] // 2, 2]) + 0.02
+    assert user.views[0].object_sizes["box"][2] == pytest.approx(top, abs=1e-3)
 
 
 def test_correct_button_bends_the_path_and_the_arm_follows() -> None:

@@ -239,9 +239,9 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
 
     Every goal guard has a fallback (:data:`FALLBACK_TIME`, :data:`FALLBACK_TOLERANCE`) and every moving
     state a time-out (:data:`STATE_TIMEOUT`) to ``manual``; ``grasp`` waits :data:`CLOSE_TIME` and then
-    lifts unless the grasp sensor says the gripper holds nothing (no sensor, ``holding`` None: it lifts);
-    then ``release`` opens the gripper and the template retries from ``approach``, at most :data:`GRASP_ATTEMPTS` grasps, then hands over to
-    ``manual`` (a workspace-wide tube, the gripper on the user's button: the user finishes the task). A
+    lifts unless the grasp sensor says the gripper holds nothing (without a sensor, ``holding`` None, it
+    lifts); then ``release`` opens the gripper and the template retries from ``approach``, at most
+    :data:`GRASP_ATTEMPTS` grasps, then hands over to ``manual`` (a workspace-wide tube, the gripper on the user's button: the user finishes the task). A
     grasp lost in lift or hold also goes to ``release``; ``hold`` holds the arm. ``user_gripper`` (condition
     C1): the user's "gripper_closed" event in descend starts the grasp check, "gripper_opened" in lift or
     hold returns to descend.
