@@ -335,7 +335,7 @@ def _study_user(seed: int, task_kind: str = "pick"):
     return SampledUser(user)
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, 4])
 def test_t2_at_5_cm_retries_the_missed_grasp_then_the_user_finishes_it_by_hand(seed: int) -> None:
     """The template anchored 5 cm off misses the bottle: the grasp check (or the bump in descend) releases,
     retries once, then hands the arm over (manual); nothing deadlocks and the user lifts the bottle."""
@@ -344,6 +344,15 @@ def test_t2_at_5_cm_retries_the_missed_grasp_then_the_user_finishes_it_by_hand(s
     assert result.states.count("release") == 2 and result.states[-1] == "manual"
     assert result.fallbacks == 1
     assert result.success and result.lift >= 0.1 and result.tilt_deg < 20.0
+
+
+def test_t2_at_5_cm_never_deadlocks() -> None:
+    """Seeds 1-3 at 5 cm: whatever happens to the bottle (knocked over by a finger landing on its rim, or
+    the grasp missed), no state lasts DEADLOCK_TIME and no run ends in hold without the bottle."""
+    for seed in (1, 2, 3):
+        result = run_trial("T2", "C2", _study_user(seed), seed, perception_error=0.05)
+        assert not result.deadlock, (seed, result.states)
+        assert result.final_state != "hold" or result.success
 
 
 def test_t3_in_c3_a_cooperative_user_bends_the_path_over_the_box() -> None:

@@ -99,7 +99,7 @@ STATE_TIMEOUT = 9.0
 #: Grasps tried before the manual fallback.
 GRASP_ATTEMPTS = 2
 #: The grasp holds the bottle when the closed fingers stay at least this far apart (m, both fingers).
-GRASP_MIN_OPENING = 0.8 * 2 * BOTTLE_RADIUS
+GRASP_MIN_OPENING = 0.3 * 2 * BOTTLE_RADIUS
 #: Standard deviation (m) of the manual fallback's tube (its sections are metres wide).
 MANUAL_TUBE_SIGMA = 2.5
 

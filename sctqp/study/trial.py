@@ -95,7 +95,7 @@ User = Callable[[PersonView], UserOutput]
 CORRECTION_PERIOD = 0.02
 CORRECTION_RECENTRE = 0.03
 #: A contact force (N) between the arm and the bottle from which the template hears a "bumped" event.
-BUMP_FORCE = 2.0
+BUMP_FORCE = 40.0
 
 
 def study_config(dt: float) -> ControllerConfig:
