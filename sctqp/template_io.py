@@ -13,6 +13,7 @@ Format ``sctqp-template`` version 1::
     gripper = "open"                # optional: "open" or "close", taken on entry
     back = "approach"               # optional: the state step_back() returns to
     holds = false                   # optional: the arm holds in this state
+    user_gripper = false            # optional: the user's button drives the gripper here (a manual fallback)
 
     [[states.transitions]]
     target = "descend"
@@ -20,7 +21,9 @@ Format ``sctqp-template`` version 1::
     guard = { any_of = [{ all_of = [{ phase_reached = 0.5 }, { near_end = 0.008 }] }, { event = "go" }] }
 
 A guard is a table with one key: ``phase_reached`` (phase in [0, 1]), ``near_end`` (m, to the end of the
-state's own skill), ``time_in_state`` (s), ``event`` (a name), ``all_of`` or ``any_of`` (a list of guards).
+state's own skill), ``time_in_state`` (s), ``event`` (a name), ``grasp_holds`` (true or false: the grasp
+sensor's verdict), ``visits_at_least`` (``{ state = "release", count = 2 }``), ``all_of`` or ``any_of`` (a
+list of guards).
 States that name the same skill file share one :class:`~sctqp.skill.Skill`. Reading uses :mod:`tomllib`;
 writing uses the small writer here (the subset above).
 """
@@ -51,9 +54,11 @@ from sctqp.template import (
     all_of,
     any_of,
     event,
+    grasp_holds,
     near_end,
     phase_reached,
     time_in_state,
+    visits_at_least,
 )
 
 __all__ = [
@@ -79,8 +84,17 @@ MAX_TEMPLATE_BYTES = 1_000_000
 MAX_GUARD_DEPTH = 16
 """Deepest nesting of all_of / any_of in a guard."""
 
-_GUARD_KEYS = ("phase_reached", "near_end", "time_in_state", "event", "all_of", "any_of")
-_STATE_KEYS = ("name", "skill", "mapping", "gripper", "back", "holds", "transitions")
+_GUARD_KEYS = (
+    "phase_reached",
+    "near_end",
+    "time_in_state",
+    "event",
+    "grasp_holds",
+    "visits_at_least",
+    "all_of",
+    "any_of",
+)
+_STATE_KEYS = ("name", "skill", "mapping", "gripper", "back", "holds", "user_gripper", "transitions")
 _TRANSITION_KEYS = ("target", "guard", "description")
 _MAPPINGS = {"linear": LinearVelocityMapping, "angular": AngularVelocityMapping}
 
@@ -106,6 +120,7 @@ class StateSpec:
     gripper: str | None = None
     back: str | None = None
     holds: bool = False
+    user_gripper: bool = False
 
 
 @dataclass(frozen=True)
@@ -174,6 +189,8 @@ def template_to_toml(spec: TemplateSpec) -> str:
         if state.back is not None:
             lines.append(f"back = {_toml_value(state.back, 'back')}")
         lines.append(f"holds = {_toml_value(state.holds, 'holds')}")
+        if state.user_gripper:
+            lines.append("user_gripper = true")
         for transition in state.transitions:
             lines += ["", "[[states.transitions]]"]
             lines.append(f"target = {_toml_value(transition.target, 'target')}")
@@ -255,6 +272,22 @@ def _check_guard(where: str, guard: Any, depth: int = 0) -> None:
     elif key == "event":
         if not (isinstance(value, str) and value):
             raise _fail(where, f"event takes a non-empty name, got {value!r:.60}")
+    elif key == "grasp_holds":
+        if not isinstance(value, bool):
+            raise _fail(where, f"grasp_holds takes true or false, got {value!r:.60}")
+    elif key == "visits_at_least":
+        if not (
+            isinstance(value, Mapping)
+            and set(value) == {"state", "count"}
+            and isinstance(value["state"], str)
+            and value["state"]
+            and isinstance(value["count"], int)
+            and not isinstance(value["count"], bool)
+            and value["count"] >= 1
+        ):
+            raise _fail(
+                where, f"visits_at_least takes {{ state = name, count = integer >= 1 }}, got {value!r:.60}"
+            )
     elif isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _fail(where, f"{key} takes a number, got {value!r:.60}")
 
@@ -293,6 +326,9 @@ def _parse(document: Mapping[str, Any], where: str) -> TemplateSpec:
         holds = table.get("holds", False)
         if not isinstance(holds, bool):
             raise _fail(at, f"holds must be true or false, got {holds!r:.30}")
+        user_gripper = table.get("user_gripper", False)
+        if not isinstance(user_gripper, bool):
+            raise _fail(at, f"user_gripper must be true or false, got {user_gripper!r:.30}")
         transitions = []
         raw = table.get("transitions", [])
         if not isinstance(raw, list):
@@ -319,6 +355,7 @@ def _parse(document: Mapping[str, Any], where: str) -> TemplateSpec:
                 gripper,
                 _string(at, table, "back", required=False),
                 holds,
+                user_gripper,
             )
         )
     return TemplateSpec(initial, tuple(states))  # type: ignore[arg-type]
@@ -332,7 +369,14 @@ def _guard(spec: Mapping[str, Any], skill: Skill) -> Guard:
         return any_of(*(_guard(inner, skill) for inner in value))
     if key == "near_end":
         return near_end(skill, value)
-    return {"phase_reached": phase_reached, "time_in_state": time_in_state, "event": event}[key](value)
+    if key == "visits_at_least":
+        return visits_at_least(value["state"], value["count"])
+    return {
+        "phase_reached": phase_reached,
+        "time_in_state": time_in_state,
+        "event": event,
+        "grasp_holds": grasp_holds,
+    }[key](value)
 
 
 def _mapping(spec: Mapping[str, Any], where: str) -> InputMapping:
@@ -395,6 +439,7 @@ def load_template(path: str | os.PathLike[str]) -> LoadedTemplate:
                     gripper=state.gripper,  # type: ignore[arg-type]
                     back=state.back,
                     holds=state.holds,
+                    user_gripper=state.user_gripper,
                 )
             )
         except InvalidFileError:
@@ -421,8 +466,17 @@ SKILL_FILE_SUFFIX = ".npz"
 
 def pick_template_spec() -> TemplateSpec:
     """The spec of :func:`sctqp.sim.scenarios.build_pick_states` (robot grasps; the skill files are named
-    after the skills: approach, descend and lift, suffix .npz)."""
-    from sctqp.sim.scenarios import CLOSE_TIME, FALLBACK_TIME, FALLBACK_TOLERANCE, GOAL_TOLERANCE
+    after the skills: approach, descend, lift and manual (:func:`~sctqp.sim.scenarios.manual_skill`), suffix
+    .npz)."""
+    from sctqp.sim.scenarios import (
+        CLOSE_TIME,
+        FALLBACK_TIME,
+        FALLBACK_TOLERANCE,
+        GOAL_TOLERANCE,
+        GRASP_ATTEMPTS,
+        OPEN_TIME,
+        STATE_TIMEOUT,
+    )
 
     def arrived() -> dict[str, Any]:
         return {
@@ -433,6 +487,12 @@ def pick_template_spec() -> TemplateSpec:
         }
 
     world = {"type": "linear", "frame": "world"}
+    timeout = TransitionSpec(
+        "manual", {"time_in_state": float(STATE_TIMEOUT)}, "time-out: the user takes over"
+    )
+    lost = TransitionSpec("release", {"grasp_holds": False}, "the gripper holds nothing")
+    closed = {"time_in_state": float(CLOSE_TIME)}
+    opened = {"time_in_state": float(OPEN_TIME)}
     return TemplateSpec(
         "approach",
         (
@@ -440,7 +500,7 @@ def pick_template_spec() -> TemplateSpec:
                 "approach",
                 _skill_file("approach"),
                 world,
-                (TransitionSpec("descend", arrived(), "above the object"),),
+                (TransitionSpec("descend", arrived(), "above the object"), timeout),
                 gripper="open",
             ),
             StateSpec(
@@ -448,8 +508,10 @@ def pick_template_spec() -> TemplateSpec:
                 _skill_file("descend"),
                 world,
                 (
+                    TransitionSpec("release", {"event": "bumped"}, "the hand bumped into the object"),
                     TransitionSpec("grasp", arrived(), "fingers around the object"),
                     TransitionSpec("grasp", {"event": "gripper"}, "the user asked to grasp"),
+                    timeout,
                 ),
                 gripper="open",
                 back="approach",
@@ -458,7 +520,12 @@ def pick_template_spec() -> TemplateSpec:
                 "grasp",
                 _skill_file("descend"),
                 world,
-                (TransitionSpec("lift", {"time_in_state": float(CLOSE_TIME)}, "gripper closed"),),
+                (
+                    TransitionSpec(
+                        "release", {"all_of": [closed, {"grasp_holds": False}]}, "the gripper holds nothing"
+                    ),
+                    TransitionSpec("lift", closed, "gripper closed"),
+                ),
                 gripper="close",
                 back="descend",
                 holds=True,
@@ -467,9 +534,31 @@ def pick_template_spec() -> TemplateSpec:
                 "lift",
                 _skill_file("lift"),
                 world,
-                (TransitionSpec("hold", arrived(), "lifted"),),
+                (lost, TransitionSpec("hold", arrived(), "lifted"), timeout),
                 back="descend",
             ),
-            StateSpec("hold", _skill_file("lift"), world, back="lift", holds=True),
+            StateSpec("hold", _skill_file("lift"), world, (lost,), back="lift", holds=True),
+            StateSpec(
+                "release",
+                _skill_file("descend"),
+                world,
+                (
+                    TransitionSpec(
+                        "manual",
+                        {
+                            "all_of": [
+                                opened,
+                                {"visits_at_least": {"state": "release", "count": GRASP_ATTEMPTS}},
+                            ]
+                        },
+                        "grasp failed again: the user takes over",
+                    ),
+                    TransitionSpec("approach", opened, "retry the grasp"),
+                ),
+                gripper="open",
+                back="approach",
+                holds=True,
+            ),
+            StateSpec("manual", _skill_file("manual"), world, back="approach", user_gripper=True),
         ),
     )

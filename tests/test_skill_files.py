@@ -14,7 +14,7 @@ from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import load_example_demonstrations
 from sctqp.errors import InvalidFileError, InvalidParameterError
 from sctqp.learning import KMP
-from sctqp.sim.scenarios import build_pick_states, pick_skills
+from sctqp.sim.scenarios import build_pick_states, manual_skill, pick_skills
 from sctqp.skill import Skill
 from sctqp.skill_io import SKILL_FORMAT, SKILL_FORMAT_VERSION
 from sctqp.template import TemplateContext, anchor_skill
@@ -277,6 +277,7 @@ def pick(tmp_path_factory: pytest.TempPathFactory):
     }
     folder = tmp_path_factory.mktemp("template")
     files = {f"{name}.npz": skill for name, skill in skills.items()}
+    files["manual.npz"] = manual_skill()
     path = save_template(folder / "pick.toml", pick_template_spec(), files)
     return folder, skills, path
 
@@ -288,11 +289,15 @@ def _contexts(rng: np.random.Generator, goal: np.ndarray) -> list[TemplateContex
         contexts.append(
             TemplateContext(
                 time=float(rng.uniform(0, 20)),
-                time_in_state=float(rng.uniform(0.0, 6.0)),
+                time_in_state=float(rng.uniform(0.0, 12.0)),
                 phase=float(rng.uniform(0.0, 1.0)),
                 margin=float(rng.uniform(-1, 1)),
                 ee_position=near,
-                events=frozenset(rng.choice(["gripper", "x"], size=rng.integers(0, 2), replace=False)),
+                events=frozenset(
+                    rng.choice(["gripper", "bumped", "x"], size=rng.integers(0, 2), replace=False)
+                ),
+                holding=(None, True, False)[int(rng.integers(0, 3))],
+                visits={"release": int(rng.integers(0, 3))},
             )
         )
     return contexts
