@@ -508,7 +508,6 @@ def pick_template_spec() -> TemplateSpec:
                 _skill_file("descend"),
                 world,
                 (
-                    TransitionSpec("release", {"event": "bumped"}, "the hand bumped into the object"),
                     TransitionSpec("grasp", arrived(), "fingers around the object"),
                     TransitionSpec("grasp", {"event": "gripper"}, "the user asked to grasp"),
                     timeout,

@@ -241,8 +241,8 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
     state a time-out (:data:`STATE_TIMEOUT`) to ``manual``; ``grasp`` waits :data:`CLOSE_TIME` and then
     lifts unless the grasp sensor says the gripper holds nothing (without a sensor, ``holding`` None, it
     lifts); then ``release`` opens the gripper and the template retries from ``approach``, at most
-    :data:`GRASP_ATTEMPTS` grasps, then hands over to ``manual`` (a workspace-wide tube, the gripper on the user's button: the user finishes the task). A
-    grasp lost in lift or hold also goes to ``release``; ``hold`` holds the arm. ``user_gripper`` (condition
+    :data:`GRASP_ATTEMPTS` grasps, then hands over to ``manual`` (a workspace-wide tube, the gripper on the
+    user's button: the user finishes the task). A grasp lost in lift or hold also goes to ``release``; ``hold`` holds the arm. ``user_gripper`` (condition
     C1): the user's "gripper_closed" event in descend starts the grasp check, "gripper_opened" in lift or
     hold returns to descend.
     """
@@ -300,7 +300,6 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
                 descend,
                 world,
                 [
-                    Transition("release", event("bumped"), "the hand bumped into the object"),
                     Transition("grasp", arrived(descend), "fingers around the object"),
                     Transition("grasp", event("gripper"), "the user asked to grasp"),
                     timeout,

@@ -94,8 +94,6 @@ User = Callable[[PersonView], UserOutput]
 #: CORRECTION_RECENTRE m from the bump's centre.
 CORRECTION_PERIOD = 0.02
 CORRECTION_RECENTRE = 0.03
-#: A contact force (N) between the arm and the bottle from which the template hears a "bumped" event.
-BUMP_FORCE = 40.0
 
 
 def study_config(dt: float) -> ControllerConfig:
@@ -426,8 +424,6 @@ def run_trial(
                 bottle_touched = True
                 mujoco.mj_contactForce(model, data, i, force)
                 peak_force = max(peak_force, abs(float(force[0])))
-                if template is not None and abs(float(force[0])) >= BUMP_FORCE:
-                    template.raise_event("bumped")
             else:
                 contact_now = True
                 if other == box_geom:
@@ -521,11 +517,12 @@ def _steer_correction(
 
 
 def _holding(gripper: object, view: PersonView, bottle_touched: bool) -> bool | None:
-    """The grasp sensor: None while the gripper is commanded open, else whether the closed fingers hold the
-    bottle (they touch it and stay at least GRASP_MIN_OPENING apart)."""
+    """The grasp sensor: None while the gripper is commanded open, else whether the closed fingers stay at
+    least GRASP_MIN_OPENING apart (something is between them). ``bottle_touched`` is not required: a
+    contact that drops out for a tick while the bottle slips in the fingers is not a lost grasp."""
     if gripper.target > 0.5 * (gripper.open_opening + gripper.closed_opening):  # type: ignore[attr-defined]
         return None
-    return bottle_touched and view.gripper_opening >= GRASP_MIN_OPENING
+    return view.gripper_opening >= GRASP_MIN_OPENING
 
 
 def _device_command(raw: object, joystick_mode: str) -> object:
