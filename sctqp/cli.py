@@ -386,8 +386,8 @@ def _run_pick(setup: Any, approach: Any, rng: np.random.Generator) -> tuple[Any,
     template, skills = build_pick_template(approach, rng=rng)
     template.attach(setup.controller)
     # a goal-directed person who sees the hand, the gripper and the bottle (never the tube) and knows the
-    # system closes the gripper: the study's unimpaired user
-    person = PersonViewUser(PickIntent(automatic_gripper=True), setup.arm, template)
+    # system closes the gripper (the study's unimpaired user) and wants the bottle 20 cm up
+    person = PersonViewUser(PickIntent(automatic_gripper=True, lift_height=0.2), setup.arm, template)
     supervisor = TemplateSupervisor(template, person, gripper=setup.arm.gripper)
     bottle = setup.arm.data.body("bottle")
     start_height = float(bottle.xpos[2])
