@@ -33,10 +33,16 @@ from sctqp.control.controller import ControllerConfig, SharedController
 from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.control.settings import CapSettings, CylinderRowSettings
 from sctqp.cylinder import GeneralizedCylinder
-from sctqp.errors import InvalidParameterError
+from sctqp.errors import InvalidParameterError, SctqpError
 from sctqp.robot import RobotModel
 from sctqp.sim.arms import ArmSpec, arm_spec
-from sctqp.sim.scenarios import PICK_SKILLS, build_pick_states, load_pick_demonstrations, pick_skills
+from sctqp.sim.scenarios import (
+    GRASP_MIN_OPENING,
+    PICK_SKILLS,
+    build_pick_states,
+    load_pick_demonstrations,
+    pick_skills,
+)
 from sctqp.sim.scene import MujocoArm
 from sctqp.skill import Skill
 from sctqp.study.impairments import clip_unit
@@ -85,6 +91,10 @@ REFERENCE_LOOKAHEAD = 0.02
 #: would keep a cooperative user about 2 mm short of the goal).
 CAP_MARGIN = 0.0005
 User = Callable[[PersonView], UserOutput]
+#: C3: a correction step every CORRECTION_PERIOD s; the bump restarts at the arm once the arm's mean point is
+#: CORRECTION_RECENTRE m from the bump's centre.
+CORRECTION_PERIOD = 0.02
+CORRECTION_RECENTRE = 0.03
 
 
 def study_config(dt: float) -> ControllerConfig:
@@ -138,6 +148,7 @@ class TrialResult:
     states: list[str] = field(default_factory=list)
     simulated_s: float = 0.0
     corrections: int = 0
+    fallbacks: int = 0
 
     def row(self) -> dict[str, object]:
         """The scalar fields, for a CSV row."""
@@ -314,7 +325,8 @@ def run_trial(
     box_geom = model.geom("box").id if setup.box is not None else -1
     sizes = {"bottle": np.array([2 * BOTTLE_RADIUS, 2 * BOTTLE_RADIUS, BOTTLE_HEIGHT])}
     if setup.box is not None:
-        sizes["box"] = 2.0 * np.asarray(BOX_HALF_SIZE)
+        # what a person sees of the box: its part above the table (it stands sunk into the table)
+        sizes["box"] = np.array([2.0 * BOX_HALF_SIZE[0], 2.0 * BOX_HALF_SIZE[1], setup.box[1]])
     start_base_z = float(bottle_base(arm)[2])
     bottle_body = model.body("bottle").id
     bottle_position, bottle_rotation = data.xpos[bottle_body], data.xmat[bottle_body]  # views, (3,), (9,)
@@ -341,7 +353,9 @@ def run_trial(
     state_since = 0.0
     longest_state = 0.0
     correcting_skill: Skill | None = None
+    bottle_touched = False
     last_correction = -math.inf
+    correction_phase = 0.0
     force = np.zeros(6)
     previous = arm.ee_position()
     n_ticks = round(max_time * control_rate)
@@ -375,7 +389,7 @@ def run_trial(
             if interface == "2axis":
                 joystick_mode = "z" if joystick_mode == "xy" else "xy"
         if "gripper" in buttons:
-            if user_gripper:
+            if user_gripper or (template is not None and template.active.user_gripper):
                 if gripper.target > 0.5 * (gripper.open_opening + gripper.closed_opening):
                     gripper.close()
                     if template is not None:
@@ -390,11 +404,17 @@ def run_trial(
             if template.step_back(t) is not None:
                 entered.append(template.active.name)
                 state_since = t
-        if "correct" in buttons and condition == "C3" and template is not None:
+        if (
+            "correct" in buttons
+            and condition == "C3"
+            and template is not None
+            and not template.active.user_gripper
+        ):
             if correcting_skill is None:
                 correcting_skill = template.active.skill
                 query = controller.last_query
-                correcting_skill.begin_correction(min(max(0.0 if query is None else query.phase, 0.0), 1.0))
+                correction_phase = min(max(0.0 if query is None else float(query.phase), 0.0), 1.0)
+                correcting_skill.begin_correction(correction_phase)
                 last_correction = -math.inf
                 corrections += 1
             else:
@@ -414,10 +434,16 @@ def run_trial(
             query = controller.last_query
             phase = 0.0 if query is None else float(query.phase)
             margin = 1.0 if query is None else float(query.margin)
-            change = template.update(t, phase, margin, position)
+            change = template.update(
+                t, phase, margin, position, holding=_holding(gripper, view, bottle_touched)
+            )
             if change is not None:
                 entered.append(change.target)
                 state_since = t
+                if correcting_skill is not None:  # a time-out while correcting: the correction stays applied
+                    correcting_skill.end_correction()
+                    correcting_skill = None
+                    controller.set_cylinder(template.active.skill.cylinder)
             action = template.take_gripper_action()
             if action == "open":
                 gripper.open()
@@ -429,19 +455,14 @@ def run_trial(
         if condition == "auto" and template is not None:
             sent, sent_time = _reference_command(controller, position), t
         if correcting_skill is not None:
-            if t - last_correction >= 0.02 - 1e-12:
+            # correction by driving: the user's command moves the arm, its part across the path bends the
+            # path at the arm (the moving wall carries the arm along); design-study.md
+            if t - last_correction >= CORRECTION_PERIOD - 1e-12:
                 step = 0.0 if not math.isfinite(last_correction) else t - last_correction
-                device = command if isinstance(command, np.ndarray) else None
-                u = np.zeros(3) if device is None or not np.all(np.isfinite(device)) else device
-                # the arm holds on the tube it had when the correction began (the deformed tube is shown
-                # and takes over when the correction ends): a correction at the arm's own phase would
-                # otherwise drag the arm along with its moving wall
-                try:
-                    correcting_skill.correct(np.clip(u, -1.0, 1.0), step)
-                except Exception:  # a refused step keeps the skill as it was, like CorrectionSupervisor
-                    pass
+                correction_phase = _steer_correction(
+                    correcting_skill, controller, command, step, correction_phase
+                )
                 last_correction = t
-            sent, sent_time = np.zeros(3), t
         elif template is not None and template.holding:
             sent, sent_time = np.zeros(3), t
         result = controller.step(q, sent, sent_time, t)
@@ -453,13 +474,14 @@ def run_trial(
             query = controller.last_query
             if query is not None and query.level > 1.0:
                 depth = max(depth, math.hypot(*query.local) * (1.0 - 1.0 / query.level))
-        contact_now = False
+        contact_now = bottle_touched = False
         if data.ncon:
             contact_geoms = data.contact.geom
             on_arm = arm_geoms[contact_geoms]  # (ncon, 2)
             for i in (on_arm[:, 0] != on_arm[:, 1]).nonzero()[0].tolist():
                 other = int(contact_geoms[i, 1] if on_arm[i, 0] else contact_geoms[i, 0])
                 if other == bottle_geom:
+                    bottle_touched = True
                     mujoco.mj_contactForce(model, data, i, force)
                     peak_force = max(peak_force, abs(float(force[0])))
                 else:
@@ -509,7 +531,59 @@ def run_trial(
         states=entered,
         simulated_s=simulated,
         corrections=corrections,
+        fallbacks=entered.count("manual"),
     )
+
+
+def _steer_correction(
+    skill: Skill, controller: SharedController, command: object, step: float, centre_phase: float
+) -> float:
+    """One step (``step`` s) of C3's correction by driving; returns the correction's centre phase.
+
+    The command's part across the path's tangent at the arm deforms the skill's mean there (the active
+    correction, restarted at the arm's phase when its centre has fallen CORRECTION_RECENTRE m behind), and
+    the controller gets the deformed cylinder with its section velocity, so the wall carries the arm; the
+    command itself still moves the arm (along the path). A refused step keeps the skill as it was."""
+    device = command if isinstance(command, np.ndarray) else None
+    if device is None or device.shape != (3,) or not np.all(np.isfinite(device)):
+        return centre_phase
+    u = np.clip(device, -1.0, 1.0)
+    query = controller.last_query
+    phase = centre_phase if query is None else min(max(float(query.phase), 0.0), 1.0)
+    means = skill.kmp.predict_mean(np.array([max(phase - 0.01, 0.0), min(phase + 0.01, 1.0), centre_phase]))
+    here = skill.kmp.predict_mean(np.array([phase]))[0]
+    tangent = means[1] - means[0]
+    length = float(np.linalg.norm(tangent))
+    if length > 1e-9:
+        tangent /= length
+        u = u - float(u @ tangent) * tangent
+    try:
+        if float(np.linalg.norm(here - means[2])) > CORRECTION_RECENTRE:
+            skill.end_correction()
+            skill.begin_correction(phase)
+            centre_phase = phase
+        skill.correct(u, step)
+        velocity = skill.section_velocity(phase, step) if step > 0.0 else None
+        if velocity is not None:
+            limit = 0.9 * (controller.config.objective.slack_max - controller.config.rows.recovery_speed)
+            speed = float(np.linalg.norm(velocity))
+            if not math.isfinite(speed):
+                velocity = None
+            elif speed > limit:
+                velocity = velocity * (limit / speed)
+        controller.set_cylinder(skill.cylinder, velocity)
+    except SctqpError:  # a refused step keeps the skill as it was, like CorrectionSupervisor
+        pass
+    return centre_phase
+
+
+def _holding(gripper: object, view: PersonView, bottle_touched: bool) -> bool | None:
+    """The grasp sensor: None while the gripper is commanded open, else whether the closed fingers stay at
+    least GRASP_MIN_OPENING apart (something is between them). ``bottle_touched`` is not required: a
+    contact that drops out for a tick while the bottle slips in the fingers is not a lost grasp."""
+    if gripper.target > 0.5 * (gripper.open_opening + gripper.closed_opening):  # type: ignore[attr-defined]
+        return None
+    return view.gripper_opening >= GRASP_MIN_OPENING
 
 
 def _device_command(raw: object, joystick_mode: str) -> object:
