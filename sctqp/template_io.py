@@ -533,7 +533,15 @@ def pick_template_spec() -> TemplateSpec:
                 "lift",
                 _skill_file("lift"),
                 world,
-                (lost, TransitionSpec("hold", arrived(), "lifted"), timeout),
+                (
+                    lost,
+                    TransitionSpec("hold", arrived(), "lifted"),
+                    TransitionSpec(
+                        "hold",
+                        {"time_in_state": float(STATE_TIMEOUT)},
+                        "time-out with the object held: hold it",
+                    ),
+                ),
                 back="descend",
             ),
             StateSpec("hold", _skill_file("lift"), world, (lost,), back="lift", holds=True),

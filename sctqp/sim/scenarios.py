@@ -237,14 +237,14 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
     """The pick template on anchored ``skills``: approach, descend, grasp, lift, hold, with grasp
     verification (release, retry) and a manual fallback.
 
-    Every goal guard has a fallback (:data:`FALLBACK_TIME`, :data:`FALLBACK_TOLERANCE`) and every moving
-    state a time-out (:data:`STATE_TIMEOUT`) to ``manual``; ``grasp`` waits :data:`CLOSE_TIME` and then
-    lifts unless the grasp sensor says the gripper holds nothing (without a sensor, ``holding`` None, it
-    lifts); then ``release`` opens the gripper and the template retries from ``approach``, at most
-    :data:`GRASP_ATTEMPTS` grasps, then hands over to ``manual`` (a workspace-wide tube, the gripper on the
-    user's button: the user finishes the task). A grasp lost in lift or hold also goes to ``release``;
-    ``hold`` holds the arm. ``user_gripper`` (condition C1): the user's "gripper_closed" event in descend
-    starts the grasp check, "gripper_opened" in lift or hold returns to descend.
+    Every goal guard has a fallback (:data:`FALLBACK_TIME`, :data:`FALLBACK_TOLERANCE`) and every moving state
+    a time-out (:data:`STATE_TIMEOUT`) to ``manual`` (``lift``'s to ``hold``: the object is held); ``grasp``
+    waits :data:`CLOSE_TIME` and then lifts unless the grasp sensor says the gripper holds nothing (without a
+    sensor, ``holding`` None, it lifts); then ``release`` opens the gripper and the template retries from
+    ``approach``, at most :data:`GRASP_ATTEMPTS` grasps, then hands over to ``manual`` (a workspace-wide tube,
+    the gripper on the user's button: the user finishes the task). A grasp lost in lift or hold also goes to
+    ``release``; ``hold`` holds the arm. ``user_gripper`` (condition C1): the user's "gripper_closed" event in
+    descend starts the grasp check, "gripper_opened" in lift or hold returns to descend.
     """
     approach, descend, lift = skills["approach"], skills["descend"], skills["lift"]
     world = LinearVelocityMapping("world")
@@ -330,7 +330,12 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
             "lift",
             lift,
             world,
-            [*opened, lost, Transition("hold", arrived(lift), "lifted"), timeout],
+            [
+                *opened,
+                lost,
+                Transition("hold", arrived(lift), "lifted"),
+                Transition("hold", time_in_state(STATE_TIMEOUT), "time-out with the object held: hold it"),
+            ],
             back="descend",
         ),
         TemplateState("hold", lift, world, [*opened, lost], back="lift", holds=True),
