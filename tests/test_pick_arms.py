@@ -20,6 +20,7 @@ between the arm and the table, no MuJoCo warning.
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -28,7 +29,7 @@ import pytest
 from sctqp.errors import InvalidParameterError
 from sctqp.sim import arms
 from sctqp.sim.arms import ARM_NAMES, ArmSpec, arm_spec
-from sctqp.sim.scenarios import pick_skills
+from sctqp.sim.scenarios import build_pick_states, pick_skills
 from sctqp.sim.scene import MujocoArm
 from sctqp.study import trial
 from sctqp.study.tasks import BOTTLE_NOMINAL_BASE, SUCCESS_LIFT, SUCCESS_TILT_DEG
@@ -200,3 +201,60 @@ def test_hand_alignment_maps_the_hand_down_start_onto_the_demonstrations_hand_fr
         assert np.degrees(np.arccos(np.clip(end[:, 2] @ hand[:, 2], -1.0, 1.0))) < 1.0  # the approach axis
     if arm_name != "panda":
         np.testing.assert_allclose(hand, np.diag([1.0, -1.0, -1.0]), atol=1e-4)
+
+
+ORIENTATION_EXCESS_DEG = 1.0  # issue 10: at most 1 degree beyond the cone
+ORIENTATION_ENTRY_TIME = 0.3  # s: a new state's cone may start narrower than where the last one left the hand
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arm_name", ARM_NAMES)
+def test_pick_tracks_the_learned_orientation_inside_its_cone(arm_name: str, arm_box) -> None:
+    """orientation="track": every arm follows the skills' learned hand orientation (carried to its grasp
+    frame by hand_alignment) and keeps the tool axis within 1 degree of each state's cone (measured on
+    MuJoCo's joint positions, the phase located in the state's tube), after at most 0.3 s in a new state."""
+    spec = arm_spec(arm_name)
+    robot = spec.robot()
+    base = np.asarray(BOTTLE_NOMINAL_BASE, dtype=np.float64)
+    skills = {
+        name: anchor_skill(skill, np.eye(3), base)
+        for name, skill in pick_skills(0, with_orientation=True).items()
+    }
+    tracks = {name: skill.orientation.for_end_effector(spec.alignment()) for name, skill in skills.items()}
+    rotation = np.empty((3, 3))
+    for severity, seed in (("none", 0), ("severe", 2)):
+        user = make_user(severity, "3-axis", np.random.default_rng(seed), automatic_gripper=True)
+        recorder = _Recorder(user, arm_box)
+        result = run_trial("T1", "C2", recorder, seed, severity=severity, arm=arm_name, orientation="track")
+        label = f"{arm_name} {severity} seed {seed}"
+        assert result.success and result.states == ["approach", "descend", "grasp", "lift"], (
+            f"{label}: {result}"
+        )
+        excess = []
+        for state, q, position in zip(recorder.states, recorder.q, recorder.positions, strict=True):
+            name = STATE_SKILL[state]
+            track = tracks[name]
+            half_angle = track.orientation_at(skills[name].cylinder.locate(position).phase, rotation)
+            tool = robot.kinematics(q)[1] @ track.tool_axis
+            angle = math.acos(min(1.0, max(-1.0, float(tool @ (rotation @ track.tool_axis)))))
+            excess.append(math.degrees(angle - half_angle))
+        excess = np.array(excess)
+        for state, visit in _visits(recorder.states):
+            inside = np.flatnonzero(excess[visit] <= 0.0)
+            assert inside.size and inside[0] / 100.0 <= ORIENTATION_ENTRY_TIME, f"{label}: {state} entry"
+            worst = excess[visit][inside[0] :].max()
+            assert worst <= ORIENTATION_EXCESS_DEG, f"{label}: {state} {worst:.3f} degrees beyond the cone"
+
+
+def test_orientation_tracking_needs_skills_with_orientation_and_a_template() -> None:
+    base = np.asarray(BOTTLE_NOMINAL_BASE, dtype=np.float64)
+    plain = {name: anchor_skill(skill, np.eye(3), base) for name, skill in pick_skills(0).items()}
+    with pytest.raises(InvalidParameterError, match="needs skills with an orientation"):
+        build_pick_states(plain, user_gripper=False, orientation="track")
+    with pytest.raises(InvalidParameterError, match="orientation must be"):
+        build_pick_states(plain, user_gripper=False, orientation="free")
+    user = make_user("none", "3-axis", np.random.default_rng(0), automatic_gripper=True)
+    with pytest.raises(InvalidParameterError, match="needs a template condition"):
+        run_trial("T1", "C0", user, 0, orientation="track")
+    with pytest.raises(InvalidParameterError, match="orientation must be"):
+        run_trial("T1", "C2", user, 0, orientation="tool")

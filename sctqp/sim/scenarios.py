@@ -8,17 +8,19 @@ a set of scripted users (cooperative and adversarial).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass, field
 from importlib import resources
+from typing import Literal
 
 import numpy as np
 
 from sctqp.control.controller import ControllerConfig, SharedController
 from sctqp.control.input_mapping import LinearVelocityMapping
-from sctqp.demos import DemonstrationSet, load_example_demonstrations
+from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet, load_example_demonstrations
 from sctqp.errors import InvalidParameterError
-from sctqp.learning import KMP, ReferenceDistribution
+from sctqp.learning import KMP, OrientationKMP, OrientationTrack, ReferenceDistribution
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim.loop import ClosedLoop, User
@@ -69,6 +71,7 @@ __all__ = [
     "build_pick_states",
     "build_pick_template",
     "load_pick_demonstrations",
+    "load_pick_orientations",
     "manual_skill",
     "pick_skills",
     "scripted_users",
@@ -207,15 +210,41 @@ def load_pick_demonstrations(skill: str) -> DemonstrationSet:
     return DemonstrationSet.load_csv(str(resources.files("sctqp") / "data" / f"pick_{skill}.csv"))
 
 
+def load_pick_orientations(skill: str) -> OrientationDemonstrationSet:
+    """The hand orientations of the recorded demonstrations of ``skill``, object frame (the recording's
+    bottle stands at yaw 0, so world = object axes): sctqp/data/pick_{skill}_orientations.csv."""
+    if skill not in PICK_SKILLS:
+        raise InvalidParameterError(f"skill must be one of {PICK_SKILLS}, got {skill!r}")
+    path = resources.files("sctqp") / "data" / f"pick_{skill}_orientations.csv"
+    return OrientationDemonstrationSet.load_csv(str(path))
+
+
 def _learn_pick_skills(rng: np.random.Generator, names: tuple[str, ...] = PICK_SKILLS) -> dict[str, Skill]:
     return {name: Skill.learn(load_pick_demonstrations(name), rng=rng, name=name) for name in names}
 
 
 @functools.lru_cache(maxsize=4)
-def pick_skills(seed: int = 0) -> dict[str, Skill]:
+def pick_skills(seed: int = 0, *, with_orientation: bool = False) -> dict[str, Skill]:
     """The pick skills learned from the recorded demonstrations (seeded by ``seed``), in the object frame
-    (origin at the bottle's base centre, world axes); cached per seed: anchor them, do not correct them."""
-    return _learn_pick_skills(np.random.default_rng(seed))
+    (origin at the bottle's base centre, world axes); cached per seed: anchor them, do not correct them.
+
+    ``with_orientation``: the skills also carry the hand's orientation (an OrientationKMP per skill, learned
+    with its own generator seeded by ``seed``, so the position parts equal those without it).
+    """
+    skills = _learn_pick_skills(np.random.default_rng(seed))
+    if not with_orientation:
+        return skills
+    rng = np.random.default_rng([seed, 1])
+    return {
+        name: Skill(
+            skill.kmp,
+            n_sections=skill.n_sections,
+            confidence=skill.confidence,
+            name=name,
+            orientation=OrientationKMP.fit(load_pick_orientations(name), rng=rng),
+        )
+        for name, skill in skills.items()
+    }
 
 
 def manual_skill() -> Skill:
@@ -233,9 +262,22 @@ def _manual_skill() -> Skill:
     return Skill(kmp, n_sections=11, name="manual")
 
 
-def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> SharedControlTemplate:
+def build_pick_states(
+    skills: dict[str, Skill],
+    *,
+    user_gripper: bool,
+    orientation: Literal["hold", "track"] = "hold",
+    alignment: np.ndarray | None = None,
+) -> SharedControlTemplate:
     """The pick template on anchored ``skills``: approach, descend, grasp, lift, hold, with grasp
     verification (release, retry) and a manual fallback.
+
+    ``orientation``: "hold" keeps the orientation each state enters with; "track" (skills with an
+    orientation, :func:`pick_skills` ``with_orientation``): every skill state follows its skill's learned
+    orientation and bounds the tool axis by its cone (the controller needs an
+    :class:`~sctqp.control.OrientationCone` extra block); ``alignment`` (3, 3): the arm's grasp frame to the
+    demonstrations' hand frame (:attr:`sctqp.sim.arms.ArmSpec.hand_alignment`; None: the same frame).
+    The manual fallback holds its orientation, without a cone.
 
     Every goal guard has a fallback (:data:`FALLBACK_TIME`, :data:`FALLBACK_TOLERANCE`) and every moving state
     a time-out (:data:`STATE_TIMEOUT`) to ``manual`` (``lift``'s to ``hold``: the object is held); ``grasp``
@@ -247,6 +289,7 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
     descend starts the grasp check, "gripper_opened" in lift or hold returns to descend.
     """
     approach, descend, lift = skills["approach"], skills["descend"], skills["lift"]
+    mappings, cones = _orientation_parts(skills, orientation, alignment)
     world = LinearVelocityMapping("world")
 
     def arrived(skill: Skill) -> Guard:
@@ -357,4 +400,38 @@ def build_pick_states(skills: dict[str, Skill], *, user_gripper: bool) -> Shared
         ),
         TemplateState("manual", manual_skill(), world, user_gripper=True, back="approach"),
     ]
+    if orientation == "track":  # the skill states follow their skill's orientation, inside its cone
+        by_skill = {
+            id(skill): name for name, skill in (("approach", approach), ("descend", descend), ("lift", lift))
+        }
+        states = [
+            dataclasses.replace(state, mapping=mappings[key], orientation_cone=cones[key])
+            if (key := by_skill.get(id(state.skill))) is not None
+            else state
+            for state in states
+        ]
     return SharedControlTemplate(states, initial="approach")
+
+
+def _orientation_parts(
+    skills: dict[str, Skill], orientation: str, alignment: np.ndarray | None
+) -> tuple[dict[str, LinearVelocityMapping], dict[str, OrientationTrack]]:
+    """Per skill ("approach", "descend", "lift"), with ``orientation`` "track": the tracking mapping and the
+    cone's reference (the skill's orientation in the arm's grasp frame); empty with "hold"."""
+    if orientation not in ("hold", "track"):
+        raise InvalidParameterError(f"orientation must be 'hold' or 'track', got {orientation!r}")
+    if orientation == "hold":
+        return {}, {}
+    mappings, cones = {}, {}
+    for name in ("approach", "descend", "lift"):
+        track = skills[name].orientation
+        if track is None:
+            raise InvalidParameterError(
+                f"orientation='track' needs skills with an orientation; {name!r} has none "
+                f"(pick_skills(..., with_orientation=True))"
+            )
+        if alignment is not None:
+            track = track.for_end_effector(alignment)
+        cones[name] = track
+        mappings[name] = LinearVelocityMapping("world", orientation="track", orientation_reference=track)
+    return mappings, cones

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from sctqp.control.constraints import OrientationCone
 from sctqp.control.controller import ControllerConfig, SharedController
 from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.control.settings import CapSettings, CylinderRowSettings
@@ -156,11 +157,13 @@ class TrialResult:
 
 
 @functools.lru_cache(maxsize=64)
-def _anchored_skills(skill_seed: int, base: tuple[float, float, float]) -> dict[str, Skill]:
+def _anchored_skills(
+    skill_seed: int, base: tuple[float, float, float], with_orientation: bool = False
+) -> dict[str, Skill]:
     """The pick skills anchored at a bottle base (3,) m, cached (T1 and repeated poses anchor once)."""
     return {
         name: anchor_skill(skill, np.eye(3), np.asarray(base))
-        for name, skill in pick_skills(skill_seed).items()
+        for name, skill in pick_skills(skill_seed, with_orientation=with_orientation).items()
     }
 
 
@@ -239,6 +242,7 @@ def run_trial(
     skill_seed: int = 0,
     stop_on_success: bool = True,
     arm: str = "panda",
+    orientation: str = "hold",
 ) -> TrialResult:
     """Run one trial and measure it.
 
@@ -255,6 +259,9 @@ def run_trial(
         stop_on_success: end the trial at success (else it runs to max_time; time_s stays the completion
             time). A trial always ends when the box is touched or the bottle has fallen (tilt > 60 degrees).
         arm: the bundled arm, "panda", "jaco2" or "ur5" (:mod:`sctqp.sim.arms`), started hand down.
+        orientation: "hold" (each state keeps the orientation it enters with; the study's setting) or
+            "track" (not C0: the template's states follow the skills' learned orientation inside their
+            orientation cones, :func:`sctqp.sim.scenarios.build_pick_states`).
 
     Raises:
         InvalidParameterError: an unknown task, condition or interface, a user that is not callable, a time
@@ -281,6 +288,13 @@ def run_trial(
         raise InvalidParameterError(
             f"control_rate must divide the 1000 Hz physics rate (e.g. 100, 200, 500), got {control_rate!r}"
         )
+    if orientation not in ("hold", "track"):
+        raise InvalidParameterError(f"orientation must be 'hold' or 'track', got {orientation!r}")
+    if orientation == "track" and condition == "C0":
+        raise InvalidParameterError(
+            "orientation='track' needs a template condition (C1, C2, C3, auto), got C0"
+        )
+    tracking = orientation == "track"
     spec = arm_spec(arm)
     rng = np.random.default_rng(seed)
     nominal = tuple(float(v) for v in BOTTLE_NOMINAL_BASE)
@@ -288,10 +302,16 @@ def run_trial(
     setup: TaskSetup = sample_task(
         task, rng, perception_error=perception_error, displacement=displacement, box_path=box_path
     )
-    anchored = _anchored_skills(skill_seed, tuple(float(v) for v in setup.perceived_base))
+    anchored = _anchored_skills(skill_seed, tuple(float(v) for v in setup.perceived_base), tracking)
     # fresh skills on copies of the cached KMPs: a correction (C3) changes only this trial's
     skills = {
-        name: Skill(skill.kmp.copy(), n_sections=skill.n_sections, confidence=skill.confidence, name=name)
+        name: Skill(
+            skill.kmp.copy(),
+            n_sections=skill.n_sections,
+            confidence=skill.confidence,
+            name=name,
+            orientation=skill.orientation_model,
+        )
         for name, skill in anchored.items()
     }
     robot = spec.robot()
@@ -310,8 +330,14 @@ def run_trial(
     if condition == "C0":
         controller = SharedController(robot, workspace_cylinder(), mapping, config)
     else:
-        controller = SharedController(robot, skills["approach"].cylinder, mapping, config)
-        template = build_pick_states(skills, user_gripper=condition == "C1")
+        cones = [OrientationCone(None)] if tracking else []
+        controller = SharedController(robot, skills["approach"].cylinder, mapping, config, extra_blocks=cones)
+        template = build_pick_states(
+            skills,
+            user_gripper=condition == "C1",
+            orientation="track" if tracking else "hold",
+            alignment=spec.alignment(),
+        )
         template.attach(controller)
     user_gripper = condition in ("C0", "C1")
     gripper = arm.gripper
