@@ -482,7 +482,8 @@ def run_trial(
             sent, sent_time = _reference_command(controller, position), t
         if correcting_skill is not None:
             # correction by driving: the user's command moves the arm, its part across the path bends the
-            # path at the arm (the moving wall carries the arm along); design-study.md
+            # path at the arm (the moving wall carries the arm along); docs/design.md, "Study: a pick
+            # template that cannot deadlock"
             if t - last_correction >= CORRECTION_PERIOD - 1e-12:
                 step = 0.0 if not math.isfinite(last_correction) else t - last_correction
                 correction_phase = _steer_correction(
