@@ -145,14 +145,22 @@ def test_the_live_teleoperation_view_shows_the_robot_tube_and_state_board(pages,
         while view.frames_sent < 3 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert view.frames_sent >= 3 and view.error == ""
-        image, errors = _open(view.url, tmp_path)
+        empty, _, _ = pages["empty"]
+        # the live page fills in from the server's websocket in real time, which chromium's virtual time
+        # budget does not wait for: on a loaded machine the first screenshot can come before the scene, so
+        # up to three screenshots (each a fresh browser), the first with everything in it counts
+        for attempt in range(3):
+            folder = tmp_path / f"attempt_{attempt}"
+            folder.mkdir()
+            image, errors = _open(view.url, folder)
+            changed = np.abs(image.astype(int) - empty.astype(int)).max(axis=2) > 40
+            rgb = image.astype(int)
+            robot = changed & (rgb.min(axis=2) > 170) & (np.ptp(rgb, axis=2) < 30)  # robot and white board
+            tube = changed & (rgb[..., 2] > rgb[..., 0] + 60) & (rgb[..., 2] > rgb[..., 1] + 20)
+            if changed.mean() > 0.10 and robot.mean() > 0.02 and tube.mean() > 0.002:
+                break
     finally:
         view.close()
-    empty, _, _ = pages["empty"]
-    changed = np.abs(image.astype(int) - empty.astype(int)).max(axis=2) > 40
     assert changed.mean() > 0.10, changed.mean()
-    rgb = image.astype(int)
-    robot = changed & (rgb.min(axis=2) > 170) & (np.ptp(rgb, axis=2) < 30)  # the robot and the white board
-    tube = changed & (rgb[..., 2] > rgb[..., 0] + 60) & (rgb[..., 2] > rgb[..., 1] + 20)
     assert robot.mean() > 0.02 and tube.mean() > 0.002, (robot.mean(), tube.mean())
     assert errors == [], errors
