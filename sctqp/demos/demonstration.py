@@ -42,14 +42,14 @@ from __future__ import annotations
 import itertools
 import math
 import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from sctqp.demos._collection import DemonstrationCollection
 from sctqp.demos.fileio import (
     MAX_DEMONSTRATIONS,
     MAX_NAME_CHARS,
@@ -185,43 +185,11 @@ class Demonstration:
         return np.stack([np.interp(q, s, self.positions[:, k]) for k in range(3)], axis=-1)
 
 
-class DemonstrationSet(Sequence[Demonstration]):
+class DemonstrationSet(DemonstrationCollection[Demonstration]):
     """An ordered, immutable collection of demonstrations (at least one)."""
 
-    def __init__(self, demonstrations: Sequence[Demonstration]):
-        demos = list(demonstrations)
-        if not demos:
-            raise InvalidDemonstrationError("a demonstration set needs at least 1 demonstration, got 0")
-        for i, d in enumerate(demos):
-            if not isinstance(d, Demonstration):
-                raise InvalidDemonstrationError(
-                    f"demonstration {i}: expected a Demonstration, got {type(d).__name__}"
-                )
-        self._demos: tuple[Demonstration, ...] = tuple(demos)
-
-    # --- Sequence protocol ---------------------------------------------------------------------------------
-    @overload
-    def __getitem__(self, index: int) -> Demonstration: ...
-    @overload
-    def __getitem__(self, index: slice) -> DemonstrationSet: ...
-    def __getitem__(self, index: int | slice) -> Demonstration | DemonstrationSet:
-        if isinstance(index, slice):
-            return DemonstrationSet(self._demos[index])
-        return self._demos[index]
-
-    def __len__(self) -> int:
-        return len(self._demos)
-
-    def __iter__(self) -> Iterator[Demonstration]:
-        return iter(self._demos)
-
-    def __repr__(self) -> str:
-        lengths = [d.n_samples for d in self._demos]
-        return f"DemonstrationSet(n_demos={len(self)}, samples={min(lengths)}..{max(lengths)})"
-
-    @property
-    def names(self) -> list[str]:
-        return [d.name for d in self._demos]
+    item_type = Demonstration
+    item_label = "demonstration"
 
     # --- construction --------------------------------------------------------------------------------------
     @classmethod

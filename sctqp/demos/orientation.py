@@ -17,15 +17,15 @@ is rejected with an :class:`~sctqp.errors.InvalidDemonstrationError` naming the 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
+from sctqp.demos._collection import DemonstrationCollection
 from sctqp.demos.demonstration import DemonstrationSet
 from sctqp.demos.fileio import checked_path, describe_path, open_for_writing, read_csv_columns
 from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
@@ -150,43 +150,11 @@ class OrientationDemonstration:
         return s
 
 
-class OrientationDemonstrationSet(Sequence[OrientationDemonstration]):
+class OrientationDemonstrationSet(DemonstrationCollection[OrientationDemonstration]):
     """An ordered, immutable collection of orientation demonstrations (at least one)."""
 
-    def __init__(self, demonstrations: Iterable[OrientationDemonstration]):
-        demos = list(demonstrations)
-        if not demos:
-            raise InvalidDemonstrationError("an orientation demonstration set needs at least 1 demonstration")
-        for i, d in enumerate(demos):
-            if not isinstance(d, OrientationDemonstration):
-                raise InvalidDemonstrationError(
-                    f"orientation demonstration {i}: expected an OrientationDemonstration, got "
-                    f"{type(d).__name__}"
-                )
-        self._demos: tuple[OrientationDemonstration, ...] = tuple(demos)
-
-    @overload
-    def __getitem__(self, index: int) -> OrientationDemonstration: ...
-    @overload
-    def __getitem__(self, index: slice) -> OrientationDemonstrationSet: ...
-    def __getitem__(self, index: int | slice) -> OrientationDemonstration | OrientationDemonstrationSet:
-        if isinstance(index, slice):
-            return OrientationDemonstrationSet(self._demos[index])
-        return self._demos[index]
-
-    def __len__(self) -> int:
-        return len(self._demos)
-
-    def __iter__(self) -> Iterator[OrientationDemonstration]:
-        return iter(self._demos)
-
-    def __repr__(self) -> str:
-        lengths = [d.n_samples for d in self._demos]
-        return f"OrientationDemonstrationSet(n_demos={len(self)}, samples={min(lengths)}..{max(lengths)})"
-
-    @property
-    def names(self) -> list[str]:
-        return [d.name for d in self._demos]
+    item_type = OrientationDemonstration
+    item_label = "orientation demonstration"
 
     @classmethod
     def from_arrays(
