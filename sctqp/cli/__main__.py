@@ -1,0 +1,5 @@
+"""``python -m sctqp.cli``."""
+
+from sctqp.cli import app
+
+app()

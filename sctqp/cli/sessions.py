@@ -1,0 +1,103 @@
+"""``sctqp teleop`` (drive it live) and ``sctqp study`` (the assistance study)."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sctqp.cli._app import (
+    INPUT_DEVICES,
+    SKILL_SUFFIX,
+    TEMPLATE_SUFFIX,
+    _bad,
+    _check_output_folder,
+    _fail,
+    app,
+)
+from sctqp.cli.skills import _check_source
+
+
+@app.command()
+def teleop(
+    source: Annotated[
+        Path,
+        typer.Argument(
+            metavar="SKILL_OR_TEMPLATE",
+            help=f"a skill file ({SKILL_SUFFIX}) or a template file ({TEMPLATE_SUFFIX}) to drive",
+            show_default=False,
+        ),
+    ],
+    input_device: Annotated[
+        str, typer.Option("--input", help=f"input device: {' or '.join(INPUT_DEVICES)}")
+    ] = "keyboard",
+    rate: Annotated[float, typer.Option(help="control rate in Hz, 100 to 2000")] = 1000.0,
+    live_view: Annotated[bool, typer.Option("--view/--no-view", help="serve the live meshcat view")] = True,
+    duration: Annotated[
+        float | None, typer.Option(help="stop after this many seconds (default: until you quit)")
+    ] = None,
+) -> None:
+    """Drive the simulated arm live under shared control, from the keyboard or a gamepad.
+
+    The MuJoCo loop runs paced to the wall clock; a status line in the terminal shows the state, phase,
+    level, status, real-time factor and missed deadlines; --view serves a live meshcat view (robot, table,
+    bottle, tube, directrix, command arrow).
+
+    Writes: nothing (the terminal status line and the live view only).
+    """
+    _check_source(source)
+    if input_device not in INPUT_DEVICES:
+        _bad("--input", f"{input_device!r} is not one of {', '.join(INPUT_DEVICES)}")
+    if not (math.isfinite(rate) and 100.0 <= rate <= 2000.0):
+        _bad("--rate", f"{rate:g} Hz is not allowed; give 100 to 2000 Hz")
+    if duration is not None and not (math.isfinite(duration) and 0.0 < duration <= 86400.0):
+        _bad("--duration", f"{duration:g} s is not allowed; give more than 0 and at most 86400 s")
+    if not source.is_file():
+        _fail(f"{source}: no such file")
+    try:
+        from sctqp.teleop.session import run_teleop
+    except ImportError as error:
+        _fail(f"live teleoperation is not available in this installation ({error})")
+    code = run_teleop(source, input_device=input_device, control_rate=rate, view=live_view, duration=duration)
+    raise typer.Exit(code=int(code))
+
+
+@app.command()
+def study(
+    out: Annotated[
+        Path, typer.Option(help="output folder: trials.csv, the summary and throughput tables, figures")
+    ] = Path("out/study"),
+    quick: Annotated[bool, typer.Option(help="T1, C0 and C2, moderate and severe, both joysticks")] = False,
+    users: Annotated[int, typer.Option(help="simulated users per cell (default 50; with --quick 3)")] = 0,
+    engine: Annotated[str, typer.Option(help="local (processes) or ray")] = "local",
+    address: Annotated[str, typer.Option(help="a Ray cluster's address (with --engine ray)")] = "",
+    workers: Annotated[int, typer.Option(help="processes or Ray CPUs (0: every CPU)")] = 0,
+) -> None:
+    """Run the assistance study (as experiments/assistance.py does) and write its summary and figures.
+
+    Writes: OUT/trials.csv (every finished trial appended; a rerun skips the trials already there), the
+    summary and throughput tables and the figures in OUT.
+    """
+    from sctqp.study.runner import ENGINES
+
+    if engine not in ENGINES:
+        _bad("--engine", f"{engine!r} is not an engine; give one of {', '.join(ENGINES)}")
+    if users < 0:
+        _bad("--users", f"{users} is not allowed; give an integer >= 1 (or 0 for the default)")
+    if workers < 0:
+        _bad("--workers", f"{workers} is not allowed; give an integer >= 1 (or 0 for every CPU)")
+    from sctqp.study.analysis import SUMMARY_FILE, THROUGHPUT_FILE
+
+    _check_output_folder("--out", out, ["trials.csv", SUMMARY_FILE, THROUGHPUT_FILE])
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+    from sctqp.study.analysis import write_report
+    from sctqp.study.runner import quick_grid, run_grid, study_grid
+
+    specs = quick_grid(users or 3) if quick else study_grid(users or 50)
+    counts = run_grid(specs, out, engine=engine, workers=workers or None, address=address or None)
+    typer.echo(f"{counts['ran']} trials run, {counts['skipped']} already done, of {counts['total']}")
+    typer.echo(write_report(out))
