@@ -34,7 +34,7 @@ from sctqp.control.controller import ControllerConfig, SharedController
 from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.control.settings import CapSettings, CylinderRowSettings
 from sctqp.cylinder import GeneralizedCylinder
-from sctqp.errors import InvalidParameterError, SctqpError
+from sctqp.errors import InvalidParameterError
 from sctqp.robot import RobotModel
 from sctqp.sim.arms import ArmSpec, arm_spec
 from sctqp.sim.scenarios import (
@@ -46,6 +46,8 @@ from sctqp.sim.scenarios import (
 )
 from sctqp.sim.scene import MujocoArm
 from sctqp.skill import Skill
+from sctqp.study.autonomous import reference_command
+from sctqp.study.correction_by_driving import CORRECTION_PERIOD, steer_correction
 from sctqp.study.impairments import clip_unit
 from sctqp.study.tasks import (
     BOTTLE_HEIGHT,
@@ -85,17 +87,10 @@ DEADLOCK_TIME = 10.0
 INTERFACES = ("3axis", "2axis")
 #: The level from which the end effector counts as on the wall.
 WALL_LEVEL = 0.98
-#: The autonomous reference commands full speed from this distance (m) to its target on the mean.
-REFERENCE_REACH = 0.01
-REFERENCE_LOOKAHEAD = 0.02
 #: The study's end-cap margin (m): the hand may come this close to a skill's goal plane (the default 2 mm
 #: would keep a cooperative user about 2 mm short of the goal).
 CAP_MARGIN = 0.0005
 User = Callable[[PersonView], UserOutput]
-#: C3: a correction step every CORRECTION_PERIOD s; the bump restarts at the arm once the arm's mean point is
-#: CORRECTION_RECENTRE m from the bump's centre.
-CORRECTION_PERIOD = 0.02
-CORRECTION_RECENTRE = 0.03
 
 
 def study_config(dt: float) -> ControllerConfig:
@@ -178,37 +173,6 @@ def _scene_arm(spec: ArmSpec, with_box: bool, robot: RobotModel) -> MujocoArm:
     if key not in arms:
         arms[key] = spec.make_arm(robot, with_box=with_box)
     return arms[key]
-
-
-_ARCS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _arc_lengths(centres: np.ndarray) -> np.ndarray:
-    """(n,) m, the directrix's cumulative chord length at its (n, 3) centres (cached per centres array: the
-    autonomous reference asks for it every tick)."""
-    cached = _ARCS.get(id(centres))
-    if cached is not None and cached[0] is centres:
-        return cached[1]
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=1))])
-    if len(_ARCS) >= 16:
-        _ARCS.clear()
-    _ARCS[id(centres)] = (centres, arc)
-    return arc
-
-
-def _reference_command(controller: SharedController, position: np.ndarray) -> np.ndarray:
-    """The autonomous reference: a unit-bounded command towards the active tube's directrix point
-    REFERENCE_LOOKAHEAD m (arc length) ahead of the end effector's section."""
-    cylinder = controller.cylinder
-    query = controller.last_query
-    centres = cylinder.centers
-    arc = _arc_lengths(centres)
-    here = 0.0 if query is None else float(arc[min(max(int(query.index), 0), arc.shape[0] - 1)])
-    ahead = min(here + REFERENCE_LOOKAHEAD, float(arc[-1]))
-    target = np.array([np.interp(ahead, arc, centres[:, i]) for i in range(3)])
-    command = (target - position) / REFERENCE_REACH
-    norm = float(np.linalg.norm(command))
-    return command / norm if norm > 1.0 else command
 
 
 def _single_threaded_blas(function: Callable[..., TrialResult]) -> Callable[..., TrialResult]:
@@ -479,14 +443,14 @@ def run_trial(
         sent: object = command
         sent_time = command_time
         if condition == "auto" and template is not None:
-            sent, sent_time = _reference_command(controller, position), t
+            sent, sent_time = reference_command(controller, position), t
         if correcting_skill is not None:
             # correction by driving: the user's command moves the arm, its part across the path bends the
             # path at the arm (the moving wall carries the arm along); docs/design.md, "Study: a pick
             # template that cannot deadlock"
             if t - last_correction >= CORRECTION_PERIOD - 1e-12:
                 step = 0.0 if not math.isfinite(last_correction) else t - last_correction
-                correction_phase = _steer_correction(
+                correction_phase = steer_correction(
                     correcting_skill, controller, command, step, correction_phase
                 )
                 last_correction = t
@@ -560,48 +524,6 @@ def run_trial(
         corrections=corrections,
         fallbacks=entered.count("manual"),
     )
-
-
-def _steer_correction(
-    skill: Skill, controller: SharedController, command: object, step: float, centre_phase: float
-) -> float:
-    """One step (``step`` s) of C3's correction by driving; returns the correction's centre phase.
-
-    The command's part across the path's tangent at the arm deforms the skill's mean there (the active
-    correction, restarted at the arm's phase when its centre has fallen CORRECTION_RECENTRE m behind), and
-    the controller gets the deformed cylinder with its section velocity, so the wall carries the arm; the
-    command itself still moves the arm (along the path). A refused step keeps the skill as it was."""
-    device = command if isinstance(command, np.ndarray) else None
-    if device is None or device.shape != (3,) or not np.all(np.isfinite(device)):
-        return centre_phase
-    u = np.clip(device, -1.0, 1.0)
-    query = controller.last_query
-    phase = centre_phase if query is None else min(max(float(query.phase), 0.0), 1.0)
-    means = skill.kmp.predict_mean(np.array([max(phase - 0.01, 0.0), min(phase + 0.01, 1.0), centre_phase]))
-    here = skill.kmp.predict_mean(np.array([phase]))[0]
-    tangent = means[1] - means[0]
-    length = float(np.linalg.norm(tangent))
-    if length > 1e-9:
-        tangent /= length
-        u = u - float(u @ tangent) * tangent
-    try:
-        if float(np.linalg.norm(here - means[2])) > CORRECTION_RECENTRE:
-            skill.end_correction()
-            skill.begin_correction(phase)
-            centre_phase = phase
-        skill.correct(u, step)
-        velocity = skill.section_velocity(phase, step) if step > 0.0 else None
-        if velocity is not None:
-            limit = 0.9 * (controller.config.objective.slack_max - controller.config.rows.recovery_speed)
-            speed = float(np.linalg.norm(velocity))
-            if not math.isfinite(speed):
-                velocity = None
-            elif speed > limit:
-                velocity = velocity * (limit / speed)
-        controller.set_cylinder(skill.cylinder, velocity)
-    except SctqpError:  # a refused step keeps the skill as it was, like CorrectionSupervisor
-        pass
-    return centre_phase
 
 
 def _holding(gripper: object, view: PersonView, bottle_touched: bool) -> bool | None:
