@@ -93,7 +93,7 @@ def _is_integral(value: object) -> bool:
     return math.isfinite(value) and int(value) == value
 
 
-def _real_array(values: ArrayLike, what: str) -> np.ndarray:
+def real_array(values: ArrayLike, what: str) -> np.ndarray:
     """A float64 copy of ``values`` when its elements are real numbers (integers or floats), else raise."""
     try:
         raw = np.asarray(values)
@@ -112,8 +112,8 @@ def _validated_arrays(
     Only real numbers are accepted: strings, booleans, complex values and objects are refused, not converted.
     """
     label = _label(name, index)
-    t = _real_array(times, f"{label}: times")
-    p = _real_array(positions, f"{label}: positions")
+    t = real_array(times, f"{label}: times")
+    p = real_array(positions, f"{label}: positions")
     if t.ndim != 1:
         raise InvalidDemonstrationError(f"{label}: times must have shape (T,), got shape {t.shape}")
     if p.ndim != 2 or p.shape[1] != 3:
@@ -130,15 +130,19 @@ def _validated_arrays(
         raise InvalidDemonstrationError(
             f"{label}: {bad_rows.size} row(s) contain NaN or inf (rows {shown}); all values must be finite"
         )
-    steps = np.diff(t)
-    bad_steps = np.flatnonzero(steps <= 0.0)
+    check_increasing_times(t, label)
+    return t, p
+
+
+def check_increasing_times(t: np.ndarray, label: str) -> None:
+    """Raise InvalidDemonstrationError naming ``label`` unless the (T,) time stamps ``t`` strictly rise."""
+    bad_steps = np.flatnonzero(np.diff(t) <= 0.0)
     if bad_steps.size:
         r = int(bad_steps[0])
         raise InvalidDemonstrationError(
             f"{label}: time stamps must be strictly increasing, but t[{r + 1}] = {t[r + 1]!r} <= "
             f"t[{r}] = {t[r]!r} ({bad_steps.size} non-increasing step(s))"
         )
-    return t, p
 
 
 @dataclass(frozen=True, eq=False)
@@ -250,7 +254,7 @@ class DemonstrationSet(DemonstrationCollection[Demonstration]):
             if times is not None:
                 t = times[i]
             else:
-                p_arr = _real_array(p, f"{_label(names[i], i)}: positions")
+                p_arr = real_array(p, f"{_label(names[i], i)}: positions")
                 length = p_arr.shape[0] if p_arr.ndim >= 1 else 0
                 t = np.arange(length, dtype=np.float64) / rate
             t_arr, p_arr = _validated_arrays(t, p, names[i], i)

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from sctqp.demos._collection import DemonstrationCollection
-from sctqp.demos.demonstration import DemonstrationSet
+from sctqp.demos.demonstration import DemonstrationSet, check_increasing_times, real_array
 from sctqp.demos.fileio import checked_path, describe_path, open_for_writing, read_csv_columns
 from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
 
@@ -54,13 +54,7 @@ def normalized_quaternions(values: ArrayLike, what: str) -> np.ndarray:
     Raises InvalidDemonstrationError naming ``what`` and the first bad row for a shape other than (..., 4), a
     non-real, NaN or inf entry, or a norm farther than QUATERNION_NORM_TOLERANCE from 1 (zero included).
     """
-    try:
-        raw = np.asarray(values)
-    except (TypeError, ValueError) as error:
-        raise InvalidDemonstrationError(f"{what} must be an array of real numbers ({error})") from None
-    if raw.dtype.kind not in "iuf":
-        raise InvalidDemonstrationError(f"{what} must be real numbers, got dtype {raw.dtype}")
-    q = np.array(raw, dtype=np.float64)
+    q = real_array(values, what)
     if q.ndim < 1 or q.shape[-1] != 4:
         raise InvalidDemonstrationError(
             f"{what} must have shape (..., 4) (quaternions w, x, y, z), got shape {q.shape}"
@@ -108,14 +102,9 @@ class OrientationDemonstration:
         q = normalized_quaternions(self.quaternions, f"{label}: quaternions")
         if q.ndim != 2:
             raise InvalidDemonstrationError(f"{label}: quaternions must have shape (T, 4), got {q.shape}")
-        try:
-            t = np.array(np.asarray(self.times), dtype=np.float64)
-        except (TypeError, ValueError) as error:
-            raise InvalidDemonstrationError(f"{label}: times must be real numbers ({error})") from None
-        if np.asarray(self.times).dtype.kind not in "iuf" or t.ndim != 1:
-            raise InvalidDemonstrationError(
-                f"{label}: times must be real numbers of shape (T,), got {t.shape}"
-            )
+        t = real_array(self.times, f"{label}: times")
+        if t.ndim != 1:
+            raise InvalidDemonstrationError(f"{label}: times must have shape (T,), got shape {t.shape}")
         if t.shape[0] != q.shape[0]:
             raise InvalidDemonstrationError(
                 f"{label}: {t.shape[0]} time stamps but {q.shape[0]} quaternions; they must have the same "
@@ -125,13 +114,7 @@ class OrientationDemonstration:
             raise InvalidDemonstrationError(f"{label}: has {t.shape[0]} sample(s); at least 2 are needed")
         if not np.all(np.isfinite(t)):
             raise InvalidDemonstrationError(f"{label}: times must be finite (no NaN or inf)")
-        steps = np.flatnonzero(np.diff(t) <= 0.0)
-        if steps.size:
-            r = int(steps[0])
-            raise InvalidDemonstrationError(
-                f"{label}: time stamps must be strictly increasing, but t[{r + 1}] = {t[r + 1]!r} <= "
-                f"t[{r}] = {t[r]!r}"
-            )
+        check_increasing_times(t, label)
         t.flags.writeable = False
         q.flags.writeable = False
         object.__setattr__(self, "times", t)
