@@ -39,7 +39,7 @@ def bench_kmp(quick: bool) -> dict[str, object]:
     """KMP prediction, correction update and via-point costs across N."""
     from sctqp.demos import make_approach_demonstrations
     from sctqp.learning import KMP
-    from sctqp.skill import Skill
+    from sctqp.skills import Skill
 
     rng = np.random.default_rng(0)
     demos = make_approach_demonstrations(8, rng=rng)

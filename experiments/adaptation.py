@@ -32,7 +32,7 @@ import numpy as np
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import load_example_demonstrations
 from sctqp.learning import KMP, MAX_CORRECTION_DT
-from sctqp.skill import Skill
+from sctqp.skills import Skill
 
 
 def _median_seconds(function, repeats: int) -> float:

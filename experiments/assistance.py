@@ -25,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from sctqp.errors import SctqpError  # noqa: E402 (after the thread settings)
 from sctqp.study.analysis import write_report  # noqa: E402
 from sctqp.study.runner import ENGINES, quick_grid, run_grid, study_grid  # noqa: E402
-from sctqp.study.tasks import TASKS  # noqa: E402
+from sctqp.tasks.pick import PICK_TASKS as TASKS  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

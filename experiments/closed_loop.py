@@ -21,7 +21,7 @@ import numpy as np
 from sctqp.control import ControllerConfig, CylinderRowSettings
 from sctqp.demos import load_example_demonstrations
 from sctqp.sim.scenarios import build_panda_setup
-from sctqp.skill import Skill
+from sctqp.skills import Skill
 
 USERS = ("along_directrix", "random", "outward_push", "oscillating", "stuck_full_deflection", "nan_injector")
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import load_example_demonstrations
-from sctqp.skill import Skill
+from sctqp.skills import Skill
 
 
 def describe(cylinder: GeneralizedCylinder, points: np.ndarray) -> dict[str, float]:

@@ -8,8 +8,8 @@ hand positions are expressed relative to the bottle's base (the object frame of
 :mod:`sctqp.study.tasks`). Skills: ``approach`` (from varied starts to the pre-grasp point above the
 bottle), ``descend`` (pre-grasp -> grasp), ``lift`` (grasp, gripper closed -> 20 cm up).
 
-Writes ``sctqp/data/pick_{skill}.csv`` (DemonstrationSet CSV: demo,t,x,y,z, m in the object frame) and
-``sctqp/data/pick_{skill}_orientations.csv`` (demo,t,qw,qx,qy,qz: the hand's orientation in the world).
+Writes ``sctqp/tasks/pick/data/pick_{skill}.csv`` (DemonstrationSet CSV: demo,t,x,y,z, m in the object frame) and
+``sctqp/tasks/pick/data/pick_{skill}_orientations.csv`` (demo,t,qw,qx,qy,qz: the hand's orientation in the world).
 
 Run: ``python experiments/record_demonstrations.py [--out DIR] [--seed N] [--n-demos N]``.
 """
@@ -31,15 +31,9 @@ from sctqp.demos import Demonstration, DemonstrationSet
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim import MujocoArm
-from sctqp.study.tasks import (
-    BOTTLE_NOMINAL_BASE,
-    GRASP_OFFSET,
-    LIFT_HEIGHT,
-    PREGRASP_OFFSET,
-    place_bottle,
-)
+from sctqp.tasks.pick import BOTTLE_NOMINAL_BASE, GRASP_OFFSET, LIFT_HEIGHT, PREGRASP_OFFSET, place_bottle
 
-DATA_DIR = Path(__file__).resolve().parents[1] / "sctqp" / "data"
+DATA_DIR = Path(__file__).resolve().parents[1] / "sctqp" / "tasks" / "pick" / "data"
 SEED = 20261215
 N_DEMOS = 8
 RATE = 100.0  # Hz, teacher control and recording rate

@@ -32,7 +32,7 @@ from sctqp.study.runner import (
     run_spec,
     study_grid,
 )
-from sctqp.study.tasks import PERCEPTION_ERRORS
+from sctqp.tasks.pick import PERCEPTION_ERRORS
 
 #: A tiny grid: the full template and teleoperation with the same unimpaired user, and a mild 2-axis user.
 TINY = [

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 
 from sctqp.cli import app
 from sctqp.demos import load_example_demonstrations
-from sctqp.skill import Skill
+from sctqp.skills import Skill, save_skill
 from sctqp.viz import SkillScene
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -73,7 +73,7 @@ def pages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[np.ndarra
     """The empty meshcat page, the page of ``sctqp view`` on a skill file, and a page with a script error."""
     folder = tmp_path_factory.mktemp("browser")
     skill = Skill.learn(load_example_demonstrations(), rng=np.random.default_rng(0), name="approach")
-    source = skill.save(folder / "approach.npz")
+    source = save_skill(skill, folder / "approach.npz")
     view = folder / "view.html"
     result = CliRunner().invoke(app, ["view", str(source), "-o", str(view)])
     assert result.exit_code == 0, result.output

@@ -210,7 +210,7 @@ def test_every_command_help_names_what_it_writes(command: str) -> None:
 
 @pytest.mark.slow
 def test_learn_writes_a_skill_file_identical_to_the_learned_skill(tmp_path: Path, demos_csv: Path) -> None:
-    from sctqp.skill import Skill
+    from sctqp.skills import Skill, load_skill
 
     result = _run(
         [
@@ -226,7 +226,7 @@ def test_learn_writes_a_skill_file_identical_to_the_learned_skill(tmp_path: Path
     )
     assert result.exit_code == 0, result.output
     assert b"<svg" in (tmp_path / "f.svg").read_bytes()[:500]
-    loaded = Skill.load(tmp_path / "out" / "skill.npz")
+    loaded = load_skill(tmp_path / "out" / "skill.npz")
     learned = Skill.learn(DemonstrationSet.load(demos_csv), rng=np.random.default_rng(4))
     phases = np.linspace(0.0, 1.0, 51)
     np.testing.assert_array_equal(loaded.kmp.predict_mean(phases), learned.kmp.predict_mean(phases))
@@ -236,12 +236,12 @@ def test_learn_writes_a_skill_file_identical_to_the_learned_skill(tmp_path: Path
 
 @pytest.fixture(scope="module")
 def skill_npz(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from sctqp.skill import Skill
+    from sctqp.skills import Skill, save_skill
 
     skill = Skill.learn(
         load_example_demonstrations(), rng=np.random.default_rng(0), n_sections=60, name="approach"
     )
-    return skill.save(tmp_path_factory.mktemp("skill") / "approach.npz")
+    return save_skill(skill, tmp_path_factory.mktemp("skill") / "approach.npz")
 
 
 @pytest.mark.slow
@@ -330,7 +330,7 @@ def test_record_drives_the_simulated_arm_and_writes_a_csv_learn_reads(tmp_path: 
     assert len(demos) == 2 and demos.names == ["descend_00", "descend_01"]
     for demo in demos:
         # the descend skill goes from the pre-grasp point down to the grasp point, in the bottle's frame
-        from sctqp.study.tasks import GRASP_OFFSET, PREGRASP_OFFSET
+        from sctqp.tasks.pick import GRASP_OFFSET, PREGRASP_OFFSET
 
         np.testing.assert_allclose(demo.positions[0], PREGRASP_OFFSET, atol=0.02)
         np.testing.assert_allclose(demo.positions[-1], GRASP_OFFSET, atol=0.01)

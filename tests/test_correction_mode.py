@@ -10,9 +10,9 @@ from sctqp.control import LinearVelocityMapping
 from sctqp.demos import load_example_demonstrations
 from sctqp.errors import InvalidParameterError
 from sctqp.learning import KMP
-from sctqp.skill import DEFAULT_CORRECTION_METHOD, Skill
-from sctqp.supervisors import CorrectionSupervisor, TemplateSupervisor
-from sctqp.template import SharedControlTemplate, TemplateState, Transition, phase_reached
+from sctqp.skills import DEFAULT_CORRECTION_METHOD, Skill
+from sctqp.templates import SharedControlTemplate, TemplateState, Transition, phase_reached
+from sctqp.templates.supervisors import CorrectionSupervisor, TemplateSupervisor
 
 GRID = np.linspace(0.0, 1.0, 1001)
 DIRECTIONS = [np.array(v, dtype=float) for v in np.vstack([np.eye(3), -np.eye(3)])]

@@ -259,7 +259,7 @@ def test_default_skill_tube_holds_the_demonstrations_and_is_tight_at_the_goal():
     Measured 96.0 % (EM + BIC reference: 92.8 %); the tube's sqrt(trace) of the KMP covariance at the goal is
     4.0 mm (EM + BIC: 16.5 mm) against the demos' 3.7 mm.
     """
-    from sctqp.skill import Skill
+    from sctqp.skills import Skill
 
     demos = load_example_demonstrations()
     skill = Skill.learn(demos, rng=np.random.default_rng(0))

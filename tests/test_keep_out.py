@@ -11,7 +11,7 @@ from sctqp.demos import load_example_demonstrations
 from sctqp.errors import InvalidParameterError
 from sctqp.sim.loop import ClosedLoop
 from sctqp.sim.scenarios import build_panda_setup
-from sctqp.skill import Skill
+from sctqp.skills import Skill
 
 HALF = np.array([0.02, 0.02, 0.02])  # a 4 cm box
 MARGIN = 0.015

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from sctqp.errors import SctqpError
 from sctqp.learning import KMP, ReferenceDistribution
-from sctqp.skill import Skill
+from sctqp.skills import Skill
 
 # numerical warnings (overflow, invalid value) count as failures too
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")

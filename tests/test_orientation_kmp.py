@@ -45,7 +45,7 @@ def _at_phases(demo: OrientationDemonstration, phases: np.ndarray) -> np.ndarray
 
 
 def _pick_orientations(skill: str) -> OrientationDemonstrationSet:
-    path = resources.files("sctqp") / "data" / f"pick_{skill}_orientations.csv"
+    path = resources.files("sctqp.tasks.pick") / "data" / f"pick_{skill}_orientations.csv"
     return OrientationDemonstrationSet.load_csv(str(path))
 
 
@@ -401,11 +401,11 @@ def test_orientation_csv_round_trip_and_shipped_files(tmp_path: Path) -> None:
     for a, b in zip(demos, again, strict=True):
         np.testing.assert_array_equal(a.times, b.times)
         np.testing.assert_array_equal(a.quaternions, b.quaternions)
-    positions = DemonstrationSet.load_csv(str(resources.files("sctqp") / "data" / "pick_lift.csv"))
+    positions = DemonstrationSet.load_csv(str(resources.files("sctqp.tasks.pick") / "data" / "pick_lift.csv"))
     demos.check_matches(positions)
     with pytest.raises(InvalidDemonstrationError, match="same clock"):
         demos.check_matches(
-            DemonstrationSet.load_csv(str(resources.files("sctqp") / "data" / "pick_descend.csv"))
+            DemonstrationSet.load_csv(str(resources.files("sctqp.tasks.pick") / "data" / "pick_descend.csv"))
         )
     with pytest.raises(InvalidDemonstrationError, match="7 position demonstration"):
         demos.check_matches(positions[:7])

@@ -29,14 +29,19 @@ import pytest
 from sctqp.errors import InvalidParameterError
 from sctqp.sim import arms
 from sctqp.sim.arms import ARM_NAMES, ArmSpec, arm_spec
-from sctqp.sim.scenarios import build_pick_states, pick_skills
 from sctqp.sim.scene import MujocoArm
 from sctqp.study import trial
-from sctqp.study.tasks import BOTTLE_NOMINAL_BASE, SUCCESS_LIFT, SUCCESS_TILT_DEG
 from sctqp.study.trial import run_trial
 from sctqp.study.users import make_user
-from sctqp.study.view import PersonView, UserOutput
-from sctqp.template import anchor_skill
+from sctqp.tasks.pick import (
+    BOTTLE_NOMINAL_BASE,
+    SUCCESS_LIFT,
+    SUCCESS_TILT_DEG,
+    build_pick_states,
+    pick_skills,
+)
+from sctqp.templates import anchor_skill
+from sctqp.trials.view import PersonView, UserOutput
 
 LEVEL_TOLERANCE = 1.02
 ENTRY_TIME = 0.1  # s
@@ -189,7 +194,7 @@ def test_hand_alignment_maps_the_hand_down_start_onto_the_demonstrations_hand_fr
 
     from sctqp.demos import OrientationDemonstrationSet
 
-    path = resources.files("sctqp") / "data" / "pick_descend_orientations.csv"
+    path = resources.files("sctqp.tasks.pick") / "data" / "pick_descend_orientations.csv"
     demos = OrientationDemonstrationSet.load_csv(str(path))
     spec = arm_spec(arm_name)
     robot = spec.robot()

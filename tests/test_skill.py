@@ -18,8 +18,8 @@ from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet, load_example_demonstrations
 from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
 from sctqp.learning.orientation import OrientationKMP, OrientationTrack
-from sctqp.skill import Skill
-from sctqp.template import anchor_skill
+from sctqp.skills import Skill
+from sctqp.templates import anchor_skill
 
 
 @pytest.fixture(scope="module")
@@ -215,7 +215,7 @@ def test_skill_boundaries(learned_skill: Skill) -> None:
 
 # ---------------------------------------------------------------- orientation
 def _pick(skill: str) -> tuple[DemonstrationSet, OrientationDemonstrationSet]:
-    data = resources.files("sctqp") / "data"
+    data = resources.files("sctqp.tasks.pick") / "data"
     return (
         DemonstrationSet.load_csv(str(data / f"pick_{skill}.csv")),
         OrientationDemonstrationSet.load_csv(str(data / f"pick_{skill}_orientations.csv")),

@@ -16,17 +16,16 @@ from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet, load_exam
 from sctqp.errors import InvalidFileError, InvalidParameterError
 from sctqp.learning import KMP
 from sctqp.learning.orientation import OrientationKMP
-from sctqp.sim.scenarios import build_pick_states, manual_skill, pick_skills
-from sctqp.skill import Skill
-from sctqp.skill_io import SKILL_FORMAT, SKILL_FORMAT_VERSION, SKILL_FORMAT_VERSIONS_READ
-from sctqp.template import TemplateContext, anchor_skill
-from sctqp.template_io import (
+from sctqp.skills import Skill, load_skill, save_skill
+from sctqp.skills.files import SKILL_FORMAT, SKILL_FORMAT_VERSION, SKILL_FORMAT_VERSIONS_READ
+from sctqp.tasks.pick import build_pick_states, manual_skill, pick_skills, pick_template_spec
+from sctqp.templates import TemplateContext, anchor_skill
+from sctqp.templates.files import (
     TEMPLATE_FORMAT,
     StateSpec,
     TemplateSpec,
     TransitionSpec,
     load_template,
-    pick_template_spec,
     save_template,
     template_to_toml,
 )
@@ -91,17 +90,17 @@ def _assert_same_skill(a: Skill, b: Skill) -> None:
 def test_round_trip_gives_identical_predictions_corrections_and_cylinder_queries(
     corrected_skill: Skill, tmp_path: Path
 ) -> None:
-    path = corrected_skill.save(tmp_path / "skill.npz")
-    loaded = Skill.load(path)
+    path = save_skill(corrected_skill, tmp_path / "skill.npz")
+    loaded = load_skill(path)
     _assert_same_skill(corrected_skill, loaded)
     assert loaded.correcting
     # the active correction goes on identically in both
-    copy = Skill.load(path)
+    copy = load_skill(path)
     copy.correct([0.0, 0.0, 1.0], 0.2)
     loaded.correct([0.0, 0.0, 1.0], 0.2)
     np.testing.assert_array_equal(copy.cylinder.section_table, loaded.cylinder.section_table)
     # a second round trip of the loaded skill is the same again; the archive has no pickled member
-    _assert_same_skill(loaded, Skill.load(loaded.save(tmp_path / "again.npz")))
+    _assert_same_skill(loaded, load_skill(save_skill(loaded, tmp_path / "again.npz")))
     with np.load(path, allow_pickle=False) as archive:
         assert str(archive["format"][0]) == SKILL_FORMAT
         assert int(archive["format_version"][0]) == SKILL_FORMAT_VERSION
@@ -112,11 +111,11 @@ def test_round_trip_without_corrections_and_with_a_fixed_covariance_scale(
     tmp_path: Path, example_kmp: KMP
 ) -> None:
     plain = Skill(example_kmp.copy(), n_sections=57, confidence=0.9, name="plain")
-    _assert_same_skill(plain, Skill.load(plain.save(tmp_path / "plain")))  # .npz appended
+    _assert_same_skill(plain, load_skill(save_skill(plain, tmp_path / "plain")))  # .npz appended
     assert (tmp_path / "plain.npz").is_file()
     fixed = KMP(example_kmp.reference, covariance_scale=0.5 * example_kmp.covariance_scale, length_scale=0.09)
     skill = Skill(fixed, n_sections=80, name="fixed")
-    loaded = Skill.load(skill.save(tmp_path / "fixed.npz"))
+    loaded = load_skill(save_skill(skill, tmp_path / "fixed.npz"))
     _assert_same_skill(skill, loaded)
     assert loaded.kmp.covariance_scale == 0.5 * example_kmp.covariance_scale
 
@@ -125,11 +124,9 @@ def test_a_skill_with_via_points_is_refused_before_writing(tmp_path: Path, examp
     kmp = example_kmp.copy()
     kmp.add_via_point(0.5, kmp.predict_mean([0.5])[0] + 0.01, 1e-4 * np.eye(3))
     with pytest.raises(InvalidParameterError, match="via-points"):
-        Skill(kmp).save(tmp_path / "via.npz")
+        save_skill(Skill(kmp), tmp_path / "via.npz")
     assert not (tmp_path / "via.npz").exists()
     with pytest.raises(InvalidParameterError, match="must be a Skill"):
-        from sctqp.skill_io import save_skill
-
         save_skill(kmp, tmp_path / "kmp.npz")  # type: ignore[arg-type]
 
 
@@ -163,7 +160,7 @@ def _rewrite(source: Path, target: Path, **changes: object) -> Path:
 
 @pytest.fixture(scope="module")
 def skill_file(corrected_skill: Skill, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return corrected_skill.save(tmp_path_factory.mktemp("skill") / "good.npz")
+    return save_skill(corrected_skill, tmp_path_factory.mktemp("skill") / "good.npz")
 
 
 def _bad_skill_file(kind: str, good: Path, folder: Path) -> Path:
@@ -256,7 +253,7 @@ def test_every_bad_skill_file_gives_one_line_naming_the_file(
 ) -> None:
     path = _bad_skill_file(kind, skill_file, tmp_path)
     with pytest.raises(InvalidFileError) as caught:
-        Skill.load(path)
+        load_skill(path)
     message = str(caught.value)
     assert "\n" not in message
     assert message.startswith(str(path)), message
@@ -463,7 +460,7 @@ def test_template_file_that_is_missing_a_directory_or_a_skill_archive(
 
 # ---------------------------------------------------------------- orientation
 def _pick_lift() -> tuple[DemonstrationSet, OrientationDemonstrationSet]:
-    data = resources.files("sctqp") / "data"
+    data = resources.files("sctqp.tasks.pick") / "data"
     return (
         DemonstrationSet.load_csv(str(data / "pick_lift.csv")),
         OrientationDemonstrationSet.load_csv(str(data / "pick_lift_orientations.csv")),
@@ -506,7 +503,7 @@ def _assert_same_orientation(a: Skill, b: Skill) -> None:
 
 
 def test_round_trip_keeps_the_orientation(oriented_skill: Skill, tmp_path: Path) -> None:
-    loaded = Skill.load(oriented_skill.save(tmp_path / "lift.npz"))
+    loaded = load_skill(save_skill(oriented_skill, tmp_path / "lift.npz"))
     _assert_same_skill(oriented_skill, loaded)
     _assert_same_orientation(oriented_skill, loaded)
     # other cone settings and a fixed covariance scale survive too
@@ -522,16 +519,16 @@ def test_round_trip_keeps_the_orientation(oriented_skill: Skill, tmp_path: Path)
         n_phases=60,
     )
     custom = Skill(oriented_skill.kmp.copy(), confidence=0.8, orientation=model, name="custom")
-    again = Skill.load(custom.save(tmp_path / "custom.npz"))
+    again = load_skill(save_skill(custom, tmp_path / "custom.npz"))
     _assert_same_orientation(custom, again)
     assert again.orientation is not None and again.orientation.n_samples == 57
 
 
 def test_version_1_files_without_orientation_still_load(corrected_skill: Skill, tmp_path: Path) -> None:
     assert SKILL_FORMAT_VERSIONS_READ == (1, 2)
-    current = corrected_skill.save(tmp_path / "v2.npz")
+    current = save_skill(corrected_skill, tmp_path / "v2.npz")
     old = _rewrite(current, tmp_path / "v1.npz", format_version=np.array([1]))
-    loaded = Skill.load(old)
+    loaded = load_skill(old)
     _assert_same_skill(corrected_skill, loaded)
     assert loaded.orientation is None and loaded.orientation_model is None
 
@@ -548,7 +545,7 @@ def test_a_skill_whose_orientation_kmp_has_corrections_is_not_saved(
         oriented_skill.kmp, orientation=OrientationKMP(tangent, model.reference_quaternion), name="changed"
     )
     with pytest.raises(InvalidParameterError, match="orientation KMP has via-points or corrections"):
-        changed.save(tmp_path / "changed.npz")
+        save_skill(changed, tmp_path / "changed.npz")
     assert not (tmp_path / "changed.npz").exists()
 
 
@@ -577,14 +574,14 @@ BAD_ORIENTATION_FILES = {
 def test_bad_orientation_members_give_one_line_naming_the_file(
     kind: str, oriented_skill: Skill, tmp_path: Path
 ) -> None:
-    good = oriented_skill.save(tmp_path / "good.npz")
+    good = save_skill(oriented_skill, tmp_path / "good.npz")
     changes, pattern = BAD_ORIENTATION_FILES[kind]
     if changes == "rows":
         with np.load(good, allow_pickle=False) as archive:
             changes = {"orientation_reference_means": archive["orientation_reference_means"][:-1].copy()}
     path = _rewrite(good, tmp_path / f"{kind}.npz", **changes)
     with pytest.raises(InvalidFileError) as caught:
-        Skill.load(path)
+        load_skill(path)
     message = str(caught.value)
     assert "\n" not in message and message.startswith(str(path)), message
     assert re.search(pattern, message), message

@@ -13,15 +13,8 @@ from sctqp.errors import InvalidParameterError
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim.loop import ClosedLoop
-from sctqp.sim.scenarios import STATE_TIMEOUT
 from sctqp.sim.scene import MujocoArm
-from sctqp.skill import Skill
-from sctqp.study.tasks import (
-    BOTTLE_NOMINAL_BASE,
-    GRASP_OFFSET,
-    PREGRASP_OFFSET,
-    sample_task,
-)
+from sctqp.skills import Skill
 from sctqp.study.trial import (
     DEADLOCK_TIME,
     _device_command,
@@ -30,8 +23,9 @@ from sctqp.study.trial import (
     run_trial,
     study_config,
 )
-from sctqp.study.view import PersonView, UserOutput
-from sctqp.template import anchor_skill
+from sctqp.tasks.pick import BOTTLE_NOMINAL_BASE, GRASP_OFFSET, PREGRASP_OFFSET, STATE_TIMEOUT, sample_task
+from sctqp.templates import anchor_skill
+from sctqp.trials.view import PersonView, UserOutput
 
 
 class GoalUser:

@@ -23,7 +23,7 @@ from sctqp.study.impairments import (
 )
 from sctqp.study.interfaces import ThreeAxisJoystick, TwoAxisJoystick
 from sctqp.study.users import ObstacleAwarePickIntent, PickIntent, SampledUser, SimulatedUser, make_user
-from sctqp.study.view import PersonView, UserOutput
+from sctqp.trials.view import PersonView, UserOutput
 
 BOTTLE = np.array([0.6, 0.0, 0.0])
 BOTTLE_SIZE = np.array([0.07, 0.07, 0.2])

@@ -11,9 +11,9 @@ from sctqp.demos.lift import make_lift_demonstrations
 from sctqp.errors import InvalidParameterError
 from sctqp.sim.scenarios import build_panda_setup
 from sctqp.sim.users import AlongDirectrixUser, ConstantUser, ScheduledUser
-from sctqp.skill import Skill
-from sctqp.supervisors import CorrectionSupervisor, TemplateSupervisor, correction_command
-from sctqp.template import SharedControlTemplate, TemplateState, Transition, all_of, near_end, phase_reached
+from sctqp.skills import Skill
+from sctqp.templates import SharedControlTemplate, TemplateState, Transition, all_of, near_end, phase_reached
+from sctqp.templates.supervisors import CorrectionSupervisor, TemplateSupervisor, correction_command
 
 LEVEL_TOLERANCE = 1.02  # the closed-loop tolerance stated in tests/test_closed_loop.py
 DEPTH_TOLERANCE = 0.5e-3  # m beyond the wall: near the goal the tube is ~4 mm wide, 2 % of it is 0.08 mm
@@ -117,7 +117,7 @@ def test_correction_triggers_must_increase(approach_skill: Skill) -> None:
 @pytest.mark.slow
 def test_pick_template_grasps_and_lifts_the_bottle(approach_skill: Skill) -> None:
     """Fig. 1 of the paper in simulation: approach, descend, grasp, lift, driven by a user pushing forward."""
-    from sctqp.sim.scenarios import build_pick_template
+    from sctqp.tasks.pick import build_pick_template
 
     rng = np.random.default_rng(6)
     approach = Skill(approach_skill.kmp.copy(), name="approach")
@@ -145,7 +145,7 @@ def test_pick_template_grasps_and_lifts_the_bottle(approach_skill: Skill) -> Non
 
 @pytest.mark.slow
 def test_pick_template_has_a_way_back_and_a_fallback_in_every_state(approach_skill: Skill) -> None:
-    from sctqp.sim.scenarios import build_pick_template
+    from sctqp.tasks.pick import build_pick_template
 
     template, _ = build_pick_template(
         Skill(approach_skill.kmp.copy(), name="approach"), rng=np.random.default_rng(6)

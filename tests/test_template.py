@@ -15,8 +15,8 @@ from sctqp.demos.lift import make_lift_demonstrations
 from sctqp.errors import InvalidParameterError
 from sctqp.learning import ReferenceDistribution
 from sctqp.robot import RobotModel
-from sctqp.skill import Skill
-from sctqp.template import (
+from sctqp.skills import Skill
+from sctqp.templates import (
     SharedControlTemplate,
     TemplateState,
     Transition,
@@ -340,7 +340,7 @@ def test_orientation_cone_follows_the_active_state(skills) -> None:
 
 
 def test_grasp_holds_and_visits_at_least_read_the_context() -> None:
-    from sctqp.template import TemplateContext, grasp_holds, visits_at_least
+    from sctqp.templates import TemplateContext, grasp_holds, visits_at_least
 
     def context(holding: bool | None, visits: dict[str, int]) -> TemplateContext:
         return TemplateContext(0.0, 0.0, 0.0, 1.0, np.zeros(3), holding=holding, visits=visits)
@@ -357,7 +357,7 @@ def test_grasp_holds_and_visits_at_least_read_the_context() -> None:
 
 
 def test_pick_template_verifies_the_grasp_retries_then_falls_back() -> None:
-    from sctqp.sim.scenarios import GRASP_ATTEMPTS, OPEN_TIME, build_pick_states, pick_skills
+    from sctqp.tasks.pick import GRASP_ATTEMPTS, OPEN_TIME, build_pick_states, pick_skills
 
     template = build_pick_states(dict(pick_skills(0)), user_gripper=False)
     goal = template.active.skill.cylinder.centers[-1]

@@ -16,7 +16,7 @@ from sctqp.demos import load_example_demonstrations
 from sctqp.errors import InvalidParameterError
 from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
-from sctqp.skill import Skill
+from sctqp.skills import Skill
 
 DT = 0.001
 COMMAND = np.array([0.3, 0.2, -0.1])

@@ -20,7 +20,7 @@ from sctqp.cylinder import GeneralizedCylinder
 from sctqp.cylinder.examples import analytic_approach_cylinder
 from sctqp.demos import load_example_demonstrations
 from sctqp.robot import RobotModel
-from sctqp.skill import Skill
+from sctqp.skills import Skill
 
 NV = 7
 MOVING = (

@@ -17,7 +17,7 @@ from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import load_example_demonstrations
 from sctqp.errors import InvalidParameterError
 from sctqp.robot.resources import find_model_file
-from sctqp.skill import Skill
+from sctqp.skills import Skill
 from sctqp.viz import SkillScene, plot_skill
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"

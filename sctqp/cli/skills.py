@@ -70,7 +70,7 @@ def learn(
         _check_output_file("--figure", figure, FIGURE_SUFFIXES)
     demos = DemonstrationSet.load(demonstrations)
     _announce_compilation()
-    from sctqp.skill import Skill
+    from sctqp.skills import Skill, save_skill
     from sctqp.viz import plot_skill
 
     skill = Skill.learn(demos, rng=np.random.default_rng(seed), name=demonstrations.stem)
@@ -78,7 +78,7 @@ def learn(
     written = []
     if out.suffix.lower() == SKILL_SUFFIX:
         out.parent.mkdir(parents=True, exist_ok=True)
-        written.append(f"skill {skill.save(out)}")
+        written.append(f"skill {save_skill(skill, out)}")
     if figures:
         mean, covariance = skill.kmp.predict(skill.phases)
         for path in figures:
@@ -103,11 +103,11 @@ def _load_source(path: Path) -> tuple[str, dict[str, Any]]:
     """The skills to show of a skill or template file: (kind, {state or skill name: Skill})."""
     kind = _check_source(path)
     if kind == "skill":
-        from sctqp.skill import Skill
+        from sctqp.skills import load_skill
 
-        skill = Skill.load(path)
+        skill = load_skill(path)
         return kind, {skill.name: skill}
-    from sctqp.template_io import load_template
+    from sctqp.templates.files import load_template
 
     loaded = load_template(path)
     return kind, loaded.skills

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from sctqp import moved_attributes
 from sctqp.errors import InvalidParameterError
 from sctqp.sim.loop import Observation, User
 
@@ -180,36 +181,4 @@ class ScheduledUser:
         return current(t, observation)
 
 
-class PersonViewUser:
-    """A person model of the study (``person(PersonView) -> UserOutput``, e.g.
-    :class:`sctqp.study.users.PickIntent`) as a closed-loop user ``(t, observation) -> command``: it sees what
-    a person sees (the hand, the gripper opening, the bottle where it stands, the template's state), never
-    the tube; its button presses are raised as template events ("gripper")."""
-
-    def __init__(self, person: Any, arm: Any, template: Any = None) -> None:
-        self.person = person
-        self.arm = arm
-        self.template = template
-
-    def __call__(self, t: float, observation: Any) -> np.ndarray | None:
-        from sctqp.study.tasks import BOTTLE_HEIGHT, BOTTLE_RADIUS, bottle_base
-        from sctqp.study.view import PersonView
-
-        data, model = self.arm.data, self.arm.model
-        opening = sum(
-            float(data.qpos[model.joint(n).qposadr[0]])
-            for n in ("panda_finger_joint1", "panda_finger_joint2")
-        )
-        view = PersonView(
-            time=float(t),
-            ee_position=np.asarray(observation.ee_position, dtype=np.float64),
-            gripper_opening=opening,
-            objects={"bottle": bottle_base(self.arm)},
-            object_sizes={"bottle": np.array([2 * BOTTLE_RADIUS, 2 * BOTTLE_RADIUS, BOTTLE_HEIGHT])},
-            state=None if self.template is None else self.template.active.name,
-        )
-        output = self.person(view)
-        if self.template is not None:
-            for button in output.buttons:
-                self.template.raise_event(button)
-        return output.command
+__getattr__ = moved_attributes(__name__, "sctqp.trials.view", ("PersonViewUser",))

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sctqp.errors import InvalidParameterError
-from sctqp.study.view import PersonView, UserOutput
+from sctqp.trials.view import PersonView, UserOutput
 
 __all__ = [
     "SEVERITIES",

@@ -1,9 +1,9 @@
 """Input devices of the simulated users: how a wanted 3-D direction becomes a joystick's axes and buttons.
 
 An interface is called once per tick as ``interface(view, wanted) -> DeviceOutput`` where ``wanted`` is the
-intent's :class:`~sctqp.study.view.UserOutput` (a world-frame direction (3,) in [-1, 1] and buttons). A
+intent's :class:`~sctqp.trials.view.UserOutput` (a world-frame direction (3,) in [-1, 1] and buttons). A
 2-axis device sends its two axes as ``[x, y, 0]``; the trial maps them by the joystick mode shown in the view
-("z" mode: the y axis means up/down), see :mod:`sctqp.study.view`.
+("z" mode: the y axis means up/down), see :mod:`sctqp.trials.view`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from sctqp.errors import InvalidParameterError
 from sctqp.study.impairments import as_float, check_rng, clip_unit
-from sctqp.study.view import PersonView, UserOutput
+from sctqp.trials.view import PersonView, UserOutput
 
 __all__ = ["DeviceOutput", "ThreeAxisJoystick", "TwoAxisJoystick"]
 

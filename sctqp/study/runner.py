@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from sctqp.errors import InvalidParameterError
-from sctqp.study.tasks import PERCEPTION_ERRORS, TASKS
+from sctqp.tasks.pick import PERCEPTION_ERRORS
+from sctqp.tasks.pick import PICK_TASKS as TASKS
 
 __all__ = [
     "COLUMNS",

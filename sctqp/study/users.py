@@ -1,6 +1,6 @@
 """Simulated users of the assistance study: a goal-directed pick intent, impairments and joystick interfaces.
 
-A user is any callable ``user(view: PersonView) -> UserOutput`` (:mod:`sctqp.study.view`). The users here see
+A user is any callable ``user(view: PersonView) -> UserOutput`` (:mod:`sctqp.trials.view`). The users here see
 only the view (the hand, the gripper, the objects, the displayed state, the joystick mode), never the tube
 or a state's goal. :class:`PickIntent` alone is an unimpaired 3-axis user; :class:`SimulatedUser` composes an
 intent with a perception filter, an interface, motor impairments and a reaction delay; :func:`make_user`
@@ -32,7 +32,7 @@ from sctqp.study.impairments import (
     finite_vector,
 )
 from sctqp.study.interfaces import DeviceOutput, ThreeAxisJoystick, TwoAxisJoystick
-from sctqp.study.view import PersonView, UserOutput
+from sctqp.trials.view import PersonView, UserOutput
 
 __all__ = [
     "DEFAULT_STATE_PHASES",

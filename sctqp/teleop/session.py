@@ -19,7 +19,7 @@ from types import FrameType
 import numpy as np
 
 from sctqp.errors import InvalidFileError, SctqpError, SimulationError
-from sctqp.skill import DEFAULT_CORRECTION_WIDTH, Skill
+from sctqp.skills import DEFAULT_CORRECTION_WIDTH, Skill
 from sctqp.teleop.gamepad import GAMEPAD_HELP, GamepadInput, GamepadUnavailableError, open_gamepad
 from sctqp.teleop.keyboard import KEY_HELP, Intent, KeyboardInput, RawTerminal, parse_keys
 from sctqp.teleop.pacing import Pacer
@@ -92,7 +92,8 @@ class TeleopSession:
     """
 
     def __init__(self, approach: Skill, *, control_rate: float = 1000.0) -> None:
-        from sctqp.sim.scenarios import build_panda_setup, build_pick_template
+        from sctqp.sim.scenarios import build_panda_setup
+        from sctqp.tasks.pick import build_pick_template
 
         rng = np.random.default_rng(0)
         setup = build_panda_setup(rng=rng, skill=approach, control_rate=control_rate)

@@ -12,7 +12,7 @@ if TYPE_CHECKING:
     from sctqp.cylinder import GeneralizedCylinder
     from sctqp.demos import DemonstrationSet
     from sctqp.sim.loop import Rollout
-    from sctqp.skill import Skill
+    from sctqp.skills import Skill
 
 _AXIS_NAMES = ("x", "y", "z")
 

@@ -1,4 +1,4 @@
-"""Skill files: a versioned, pickle-free NPZ archive of a :class:`~sctqp.skill.Skill`.
+"""Skill files: a versioned, pickle-free NPZ archive of a :class:`~sctqp.skills.Skill`.
 
 Format ``sctqp-skill`` version 2 (members are plain numeric or string ``.npy`` arrays, read with
 ``allow_pickle=False`` semantics by :func:`sctqp.demos.fileio.read_npz_arrays`):
@@ -48,12 +48,11 @@ from sctqp.demos.fileio import (
     read_npz_arrays,
 )
 from sctqp.errors import InvalidFileError, InvalidParameterError, SctqpError
+from sctqp.skills.skill import Skill
 
 if TYPE_CHECKING:
     from sctqp.learning import KMP
     from sctqp.learning.orientation import OrientationKMP
-    from sctqp.skill import Skill
-
 __all__ = ["SKILL_FORMAT", "SKILL_FORMAT_VERSION", "SKILL_FORMAT_VERSIONS_READ", "load_skill", "save_skill"]
 
 SKILL_FORMAT = "sctqp-skill"
@@ -115,8 +114,6 @@ def save_skill(skill: Skill, path: str | os.PathLike[str]) -> Path:
         InvalidParameterError: not a Skill, a KMP with via-points (not part of the format), a name with NUL.
         InvalidFileError: the path is a directory or cannot be written.
     """
-    from sctqp.skill import Skill
-
     if not isinstance(skill, Skill):
         raise InvalidParameterError(f"skill must be a Skill, got {type(skill).__name__}")
     target = checked_path(path)
@@ -317,7 +314,6 @@ def _orientation(data: dict[str, np.ndarray], where: str) -> OrientationKMP:
 
 def _build(data: dict[str, np.ndarray], where: str) -> Skill:
     from sctqp.learning.corrections import CORRECTION_METHODS, BumpProfile
-    from sctqp.skill import Skill
 
     phases = data["reference_phases"]
     n = phases.shape[0]
@@ -394,5 +390,5 @@ def _build(data: dict[str, np.ndarray], where: str) -> Skill:
     snapshot.weight_shift = stored
     snapshot.active = None if active < 0 else active
     kmp.restore_corrections(snapshot)
-    skill.cylinder = skill._build_cylinder()
+    skill.cylinder = skill.build_cylinder()
     return skill

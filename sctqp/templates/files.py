@@ -1,4 +1,4 @@
-"""Template files: a :class:`~sctqp.template.SharedControlTemplate` as TOML, its skills as skill files.
+"""Template files: a :class:`~sctqp.templates.SharedControlTemplate` as TOML, its skills as skill files.
 
 Format ``sctqp-template`` version 1::
 
@@ -8,7 +8,7 @@ Format ``sctqp-template`` version 1::
 
     [[states]]
     name = "approach"
-    skill = "my_approach.npz"       # a skill file (sctqp.skill_io), relative to the TOML file
+    skill = "my_approach.npz"       # a skill file (sctqp.skills.files), relative to the TOML file
     mapping = { type = "linear", frame = "world" }   # or type = "angular"; other keys: the mapping's options
     gripper = "open"                # optional: "open" or "close", taken on entry
     back = "approach"               # optional: the state step_back() returns to
@@ -24,33 +24,28 @@ A guard is a table with one key: ``phase_reached`` (phase in [0, 1]), ``near_end
 state's own skill), ``time_in_state`` (s), ``event`` (a name), ``grasp_holds`` (true or false: the grasp
 sensor's verdict), ``visits_at_least`` (``{ state = "release", count = 2 }``), ``all_of`` or ``any_of`` (a
 list of guards).
-States that name the same skill file share one :class:`~sctqp.skill.Skill`. Reading uses :mod:`tomllib`;
-writing uses the small writer here (the subset above).
+States that name the same skill file share one :class:`~sctqp.skills.Skill`. Reading uses :mod:`tomllib`;
+writing uses tomli-w.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import tomli_w
 import tomllib
 
 from sctqp.control.input_mapping import AngularVelocityMapping, LinearVelocityMapping
 from sctqp.demos.fileio import check_readable_file, checked_path, describe_path, open_for_writing, read_head
 from sctqp.errors import InvalidFileError, InvalidParameterError, SctqpError
-from sctqp.skill import Skill
-from sctqp.template import (
+from sctqp.skills import Skill, load_skill, save_skill
+from sctqp.templates.guards import (
     Guard,
-    InputMapping,
-    SharedControlTemplate,
-    TemplateState,
-    Transition,
     all_of,
     any_of,
     event,
@@ -60,6 +55,8 @@ from sctqp.template import (
     time_in_state,
     visits_at_least,
 )
+from sctqp.templates.states import InputMapping, TemplateState, Transition
+from sctqp.templates.template import SharedControlTemplate
 
 __all__ = [
     "MAX_TEMPLATE_BYTES",
@@ -69,8 +66,8 @@ __all__ = [
     "StateSpec",
     "TemplateSpec",
     "TransitionSpec",
+    "build_template",
     "load_template",
-    "pick_template_spec",
     "save_template",
     "template_to_toml",
 ]
@@ -144,59 +141,51 @@ class LoadedTemplate:
 
 # --- writing ------------------------------------------------------------------------------------------------
 
-_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
-
-def _toml_key(key: str) -> str:
-    return key if _BARE_KEY.fullmatch(key) else json.dumps(key, ensure_ascii=False)
-
-
-def _toml_value(value: Any, what: str) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
+def _finite_values(value: Any, what: str) -> Any:
+    """``value`` with tuples as lists, refusing what TOML files of this format cannot hold (non-finite
+    numbers, other types)."""
+    if isinstance(value, (bool, int, str)):
+        return value
     if isinstance(value, float):
         if not math.isfinite(value):
             raise InvalidParameterError(f"{what} must be finite to be written, got {value!r}")
-        return repr(value)
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)  # JSON string escapes are valid TOML basic strings
+        return value
     if isinstance(value, Mapping):
-        items = ", ".join(f"{_toml_key(str(k))} = {_toml_value(v, f'{what}.{k}')}" for k, v in value.items())
-        return "{ " + items + " }" if items else "{}"
+        return {str(k): _finite_values(v, f"{what}.{k}") for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v, f"{what}[]") for v in value) + "]"
+        return [_finite_values(v, f"{what}[]") for v in value]
     raise InvalidParameterError(f"{what}: cannot write a {type(value).__name__} to TOML")
 
 
+def _state_table(state: StateSpec) -> dict[str, Any]:
+    table: dict[str, Any] = {"name": state.name, "skill": state.skill, "mapping": dict(state.mapping)}
+    if state.gripper is not None:
+        table["gripper"] = state.gripper
+    if state.back is not None:
+        table["back"] = state.back
+    table["holds"] = state.holds
+    if state.user_gripper:
+        table["user_gripper"] = True
+    if state.transitions:
+        table["transitions"] = [
+            {"target": t.target, "description": t.description, "guard": dict(t.guard)}
+            for t in state.transitions
+        ]
+    return _finite_values(table, f"state {state.name!r}")
+
+
 def template_to_toml(spec: TemplateSpec) -> str:
-    """The TOML text of ``spec`` (format ``sctqp-template`` version 1)."""
+    """The TOML text of ``spec`` (format ``sctqp-template`` version 1), written by tomli-w."""
     if not isinstance(spec, TemplateSpec):
         raise InvalidParameterError(f"spec must be a TemplateSpec, got {type(spec).__name__}")
-    lines = [
-        f"format = {_toml_value(TEMPLATE_FORMAT, 'format')}",
-        f"format_version = {TEMPLATE_FORMAT_VERSION}",
-        f"initial = {_toml_value(spec.initial, 'initial')}",
-    ]
-    for state in spec.states:
-        lines += ["", "[[states]]"]
-        lines.append(f"name = {_toml_value(state.name, 'name')}")
-        lines.append(f"skill = {_toml_value(state.skill, 'skill')}")
-        lines.append(f"mapping = {_toml_value(dict(state.mapping), 'mapping')}")
-        if state.gripper is not None:
-            lines.append(f"gripper = {_toml_value(state.gripper, 'gripper')}")
-        if state.back is not None:
-            lines.append(f"back = {_toml_value(state.back, 'back')}")
-        lines.append(f"holds = {_toml_value(state.holds, 'holds')}")
-        if state.user_gripper:
-            lines.append("user_gripper = true")
-        for transition in state.transitions:
-            lines += ["", "[[states.transitions]]"]
-            lines.append(f"target = {_toml_value(transition.target, 'target')}")
-            lines.append(f"description = {_toml_value(transition.description, 'description')}")
-            lines.append(f"guard = {_toml_value(dict(transition.guard), 'guard')}")
-    return "\n".join(lines) + "\n"
+    document = {
+        "format": TEMPLATE_FORMAT,
+        "format_version": TEMPLATE_FORMAT_VERSION,
+        "initial": _finite_values(spec.initial, "initial"),
+        "states": [_state_table(state) for state in spec.states],
+    }
+    return tomli_w.dumps(document)
 
 
 def save_template(
@@ -223,7 +212,7 @@ def save_template(
             raise InvalidParameterError(f"state skill file {name!r} is neither given nor in {folder}")
     _parse(tomllib.loads(text), describe_path(target))  # the written text reads back
     for name, skill in given.items():
-        skill.save(folder / name)
+        save_skill(skill, folder / name)
     with open_for_writing(target, "template TOML", binary=False) as handle:
         handle.write(text)
     return target
@@ -387,6 +376,57 @@ def _mapping(spec: Mapping[str, Any], where: str) -> InputMapping:
         raise _fail(where, f"mapping: {error}") from None
 
 
+def build_template(spec: TemplateSpec, skills: Mapping[str, Skill]) -> SharedControlTemplate:
+    """The template ``spec`` describes, on ``skills`` (skill file name, as the states name them -> Skill;
+    states naming the same file share its Skill).
+
+    Raises:
+        InvalidParameterError: a state whose skill is not given, a state or transition the template refuses.
+    """
+    if not isinstance(spec, TemplateSpec):
+        raise InvalidParameterError(f"spec must be a TemplateSpec, got {type(spec).__name__}")
+    missing = sorted({state.skill for state in spec.states} - set(skills))
+    if missing:
+        raise InvalidParameterError(f"no skill given for the skill file(s) {missing} the states name")
+    try:
+        return _build(spec, skills, "template")
+    except InvalidFileError as error:
+        raise InvalidParameterError(str(error)) from None
+
+
+def _build(spec: TemplateSpec, files: Mapping[str, Skill], where: str) -> SharedControlTemplate:
+    """The template of ``spec`` on the skills ``files`` (by skill file name); InvalidFileError names the
+    state (or the template) in ``where`` and the problem."""
+    states: list[TemplateState] = []
+    for state in spec.states:
+        at = f"{where}: state {state.name!r}"
+        skill = files[state.skill]
+        try:
+            transitions = [
+                Transition(t.target, _guard(t.guard, skill), t.description) for t in state.transitions
+            ]
+            states.append(
+                TemplateState(
+                    state.name,
+                    skill,
+                    _mapping(state.mapping, at),
+                    transitions,
+                    gripper=state.gripper,  # type: ignore[arg-type]
+                    back=state.back,
+                    holds=state.holds,
+                    user_gripper=state.user_gripper,
+                )
+            )
+        except InvalidFileError:
+            raise
+        except SctqpError as error:
+            raise _fail(at, str(error)) from None
+    try:
+        return SharedControlTemplate(states, spec.initial)
+    except SctqpError as error:
+        raise _fail(where, str(error)) from None
+
+
 def load_template(path: str | os.PathLike[str]) -> LoadedTemplate:
     """Read a template file and its skill files; build the :class:`SharedControlTemplate`.
 
@@ -413,159 +453,13 @@ def load_template(path: str | os.PathLike[str]) -> LoadedTemplate:
     except tomllib.TOMLDecodeError as error:
         raise _fail(where, f"not valid TOML ({error})") from None
     spec = _parse(document, where)
-    folder = target.parent
-    loaded: dict[str, Skill] = {}
-    states: list[TemplateState] = []
-    skills: dict[str, Skill] = {}
+    files: dict[str, Skill] = {}
     for state in spec.states:
-        at = f"{where}: state {state.name!r}"
-        if state.skill not in loaded:
+        if state.skill not in files:
             try:
-                loaded[state.skill] = Skill.load(folder / state.skill)
+                files[state.skill] = load_skill(target.parent / state.skill)
             except InvalidFileError as error:
-                raise _fail(at, f"skill file: {error}") from None
-        skill = loaded[state.skill]
-        skills[state.name] = skill
-        try:
-            transitions = [
-                Transition(t.target, _guard(t.guard, skill), t.description) for t in state.transitions
-            ]
-            states.append(
-                TemplateState(
-                    state.name,
-                    skill,
-                    _mapping(state.mapping, at),
-                    transitions,
-                    gripper=state.gripper,  # type: ignore[arg-type]
-                    back=state.back,
-                    holds=state.holds,
-                    user_gripper=state.user_gripper,
-                )
-            )
-        except InvalidFileError:
-            raise
-        except SctqpError as error:
-            raise _fail(at, str(error)) from None
-    try:
-        template = SharedControlTemplate(states, spec.initial)
-    except SctqpError as error:
-        raise _fail(where, str(error)) from None
+                raise _fail(f"{where}: state {state.name!r}", f"skill file: {error}") from None
+    template = _build(spec, files, where)
+    skills = {state.name: files[state.skill] for state in spec.states}
     return LoadedTemplate(template, skills, spec, target)
-
-
-# --- the bundled pick template ------------------------------------------------------------------------------
-
-
-def _skill_file(skill: str) -> str:
-    return skill + SKILL_FILE_SUFFIX
-
-
-SKILL_FILE_SUFFIX = ".npz"
-"""Suffix of the skill files :func:`pick_template_spec` names."""
-
-
-def pick_template_spec() -> TemplateSpec:
-    """The spec of :func:`sctqp.sim.scenarios.build_pick_states` (robot grasps; the skill files are named
-    after the skills: approach, descend, lift and manual (:func:`~sctqp.sim.scenarios.manual_skill`), suffix
-    .npz)."""
-    from sctqp.sim.scenarios import (
-        CLOSE_TIME,
-        FALLBACK_TIME,
-        FALLBACK_TOLERANCE,
-        GOAL_TOLERANCE,
-        GRASP_ATTEMPTS,
-        OPEN_TIME,
-        STATE_TIMEOUT,
-    )
-
-    def arrived() -> dict[str, Any]:
-        return {
-            "any_of": [
-                {"all_of": [{"phase_reached": 0.5}, {"near_end": GOAL_TOLERANCE}]},
-                {"all_of": [{"time_in_state": FALLBACK_TIME}, {"near_end": FALLBACK_TOLERANCE}]},
-            ]
-        }
-
-    world = {"type": "linear", "frame": "world"}
-    timeout = TransitionSpec(
-        "manual", {"time_in_state": float(STATE_TIMEOUT)}, "time-out: the user takes over"
-    )
-    lost = TransitionSpec("release", {"grasp_holds": False}, "the gripper holds nothing")
-    closed = {"time_in_state": float(CLOSE_TIME)}
-    opened = {"time_in_state": float(OPEN_TIME)}
-    return TemplateSpec(
-        "approach",
-        (
-            StateSpec(
-                "approach",
-                _skill_file("approach"),
-                world,
-                (TransitionSpec("descend", arrived(), "above the object"), timeout),
-                gripper="open",
-            ),
-            StateSpec(
-                "descend",
-                _skill_file("descend"),
-                world,
-                (
-                    TransitionSpec("grasp", arrived(), "fingers around the object"),
-                    TransitionSpec("grasp", {"event": "gripper"}, "the user asked to grasp"),
-                    timeout,
-                ),
-                gripper="open",
-                back="approach",
-            ),
-            StateSpec(
-                "grasp",
-                _skill_file("descend"),
-                world,
-                (
-                    TransitionSpec(
-                        "release", {"all_of": [closed, {"grasp_holds": False}]}, "the gripper holds nothing"
-                    ),
-                    TransitionSpec("lift", closed, "gripper closed"),
-                ),
-                gripper="close",
-                back="descend",
-                holds=True,
-            ),
-            StateSpec(
-                "lift",
-                _skill_file("lift"),
-                world,
-                (
-                    lost,
-                    TransitionSpec("hold", arrived(), "lifted"),
-                    TransitionSpec(
-                        "hold",
-                        {"time_in_state": float(STATE_TIMEOUT)},
-                        "time-out with the object held: hold it",
-                    ),
-                ),
-                back="descend",
-            ),
-            StateSpec("hold", _skill_file("lift"), world, (lost,), back="lift", holds=True),
-            StateSpec(
-                "release",
-                _skill_file("descend"),
-                world,
-                (
-                    TransitionSpec(
-                        "manual",
-                        {
-                            "all_of": [
-                                opened,
-                                {"visits_at_least": {"state": "release", "count": GRASP_ATTEMPTS}},
-                            ]
-                        },
-                        "grasp failed again: the user takes over",
-                    ),
-                    TransitionSpec("approach", opened, "retry the grasp"),
-                ),
-                gripper="open",
-                back="approach",
-                holds=True,
-            ),
-            StateSpec("manual", _skill_file("manual"), world, back="approach", user_gripper=True),
-        ),
-    )

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ["BUTTONS", "PersonView", "UserOutput"]
+from sctqp.tasks.pick.objects import bottle_base, bottle_sizes
+
+__all__ = ["BUTTONS", "PersonView", "PersonViewUser", "UserOutput"]
 
 #: Buttons a user can press (a press is an event of one tick): "gripper" toggles the gripper (open <-> close)
 #: where the condition lets the user operate it; "mode" switches a 2-axis joystick between its "xy" and "z"
@@ -55,3 +58,35 @@ class UserOutput:
 
     command: np.ndarray | None
     buttons: frozenset[str] = frozenset()
+
+
+class PersonViewUser:
+    """A person model (``person(PersonView) -> UserOutput``, e.g. :class:`sctqp.study.users.PickIntent`) as a
+    closed-loop user ``(t, observation) -> command`` of :class:`sctqp.sim.loop.ClosedLoop` in the pick's scene
+    on the Panda: it sees what a person sees (the hand, the gripper opening, the bottle where it stands, the
+    template's state), never the tube; its button presses are raised as template events ("gripper")."""
+
+    def __init__(self, person: Any, arm: Any, template: Any = None) -> None:
+        self.person = person
+        self.arm = arm
+        self.template = template
+
+    def __call__(self, t: float, observation: Any) -> np.ndarray | None:
+        data, model = self.arm.data, self.arm.model
+        opening = sum(
+            float(data.qpos[model.joint(n).qposadr[0]])
+            for n in ("panda_finger_joint1", "panda_finger_joint2")
+        )
+        view = PersonView(
+            time=float(t),
+            ee_position=np.asarray(observation.ee_position, dtype=np.float64),
+            gripper_opening=opening,
+            objects={"bottle": bottle_base(self.arm)},
+            object_sizes={"bottle": bottle_sizes()},
+            state=None if self.template is None else self.template.active.name,
+        )
+        output = self.person(view)
+        if self.template is not None:
+            for button in output.buttons:
+                self.template.raise_event(button)
+        return output.command

@@ -16,9 +16,7 @@ Corrections deform the position only.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -123,7 +121,7 @@ class Skill:
         self.name = name
         self.confidence = level
         self.n_sections = sections
-        self.cylinder = self._build_cylinder()
+        self.cylinder = self.build_cylinder()
         self.original_cylinder = self.cylinder
         self.fold_floor = min(FOLD_FLOOR, float(self.cylinder.fold_levels().min()))
         self._last_step: tuple[int, np.ndarray] | None = None  # (correction index, w_c change) of correct()
@@ -170,25 +168,6 @@ class Skill:
         )
         return cls(kmp, n_sections=n_sections, confidence=confidence, name=name, orientation=orientation)
 
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the skill to ``path`` (.npz, format "sctqp-skill": :mod:`sctqp.skill_io`); returns the path.
-
-        Holds the KMP's reference distribution, hyper-parameters and corrections (the active one included)
-        and the orientation model if any: :meth:`load` gives identical predictions. Raises
-        InvalidParameterError (via-points) or InvalidFileError (path not writable).
-        """
-        from sctqp.skill_io import save_skill
-
-        return save_skill(self, path)
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Skill:
-        """Read a skill written by :meth:`save` (no pickle). Raises InvalidFileError (one line naming the file
-        and the problem) for a missing, truncated, corrupt, other-format or other-version file."""
-        from sctqp.skill_io import load_skill
-
-        return load_skill(path)
-
     def __repr__(self) -> str:
         c = self.cylinder
         active = self.kmp.active_correction
@@ -208,8 +187,10 @@ class Skill:
         """(n_sections,) the current cylinder's section phases."""
         return self.cylinder.phases
 
-    def _build_cylinder(self) -> GeneralizedCylinder:
-        # the KMP caches the covariance of the equally spaced grid from_kmp predicts it on
+    def build_cylinder(self) -> GeneralizedCylinder:
+        """A new cylinder from the KMP's current mean and covariance (n_sections sections; not assigned).
+
+        The KMP caches the covariance of the equally spaced grid from_kmp predicts it on."""
         return GeneralizedCylinder.from_kmp(self.kmp, n_sections=self.n_sections, confidence=self.confidence)
 
     # ------------------------------------------------------------------ correction mode
@@ -252,7 +233,7 @@ class Skill:
         step_time = float(dt)
         fraction = 1.0
         try:
-            cylinder = self._build_cylinder()
+            cylinder = self.build_cylinder()
             level = float(cylinder.fold_levels().min())
             if not level >= self.fold_floor:
                 fraction, cylinder, level = self._limited_step(snapshot, command, step_time)
@@ -277,7 +258,7 @@ class Skill:
             middle = 0.5 * (low + high)
             self.kmp.restore_corrections(snapshot)
             self.kmp.apply_correction_command(command, middle * step_time)
-            cylinder = self._build_cylinder()
+            cylinder = self.build_cylinder()
             level = float(cylinder.fold_levels().min())
             if level >= self.fold_floor:
                 low, best = middle, (middle, cylinder, level)

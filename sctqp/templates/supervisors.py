@@ -19,8 +19,8 @@ import numpy as np
 
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.errors import InvalidParameterError
-from sctqp.skill import CORRECTION_METHODS, DEFAULT_CORRECTION_METHOD, DEFAULT_CORRECTION_WIDTH, Skill
-from sctqp.template import SharedControlTemplate, StateChange
+from sctqp.skills import CORRECTION_METHODS, DEFAULT_CORRECTION_METHOD, DEFAULT_CORRECTION_WIDTH, Skill
+from sctqp.templates.template import SharedControlTemplate, StateChange
 
 __all__ = [
     "CorrectionController",
