@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -65,6 +66,28 @@ def demo(
     --no-html: the robot's pick animated, the table and the bottle, the tubes, framed to fill the view).
     Existing files of these names are overwritten.
     """
+    _check_demo_options(out, duration, seed)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from sctqp.sim.scenarios import build_panda_setup
+
+    out.mkdir(parents=True, exist_ok=True)
+    _announce_compilation()
+    rng = np.random.default_rng(seed)
+    learned = _learn_skill(out, rng)
+    setup = build_panda_setup(rng=rng, skill=learned.skill)
+    report: dict[str, Any] = {"kmp_covariance_error_max": float(learned.error.max()), "runs": {}}
+    _run_scripted_users(out, setup, learned.skill, duration, report)
+    correction_rollout, adapted = _run_correction_mode(out, setup, learned, report)
+    pick_rollout, lift = _run_pick_template(out, setup, learned.skill, rng, report)
+    if html:
+        _write_scene(out, setup, learned.skill, adapted, lift, (pick_rollout, correction_rollout))
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    typer.echo(f"Report: {out / 'report.json'}")
+
+
+def _check_demo_options(out: Path, duration: float, seed: int) -> None:
+    """Exit 2 with one line for a duration outside [MIN_DURATION_S, MAX_DURATION_S] s, a bad seed or an
+    output folder that cannot take the demo's files."""
     if not (math.isfinite(duration) and MIN_DURATION_S <= duration <= MAX_DURATION_S):
         _bad(
             "--duration",
@@ -73,16 +96,27 @@ def demo(
         )
     _check_seed(seed)
     _check_output_folder("--out", out, list(DEMO_FILES))
-    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@dataclass(frozen=True)
+class _Learned:
+    """The learned skill and what the figures reuse: demos, phases (Q,), KMP covariance (Q, 3, 3), and the
+    covariance reproduction error (relative, per reference phase)."""
+
+    demos: Any
+    skill: Any
+    phases: np.ndarray
+    covariance: np.ndarray
+    error: np.ndarray
+
+
+def _learn_skill(out: Path, rng: np.random.Generator) -> _Learned:
+    """Learn the "approach" skill from the bundled demonstrations; write skill.png and print its figures."""
     from sctqp.cylinder import GeneralizedCylinder
     from sctqp.demos import load_example_demonstrations
-    from sctqp.sim.scenarios import build_panda_setup
     from sctqp.skill import Skill
-    from sctqp.viz import plot_rollout, plot_skill
+    from sctqp.viz import plot_skill
 
-    out.mkdir(parents=True, exist_ok=True)
-    _announce_compilation()
-    rng = np.random.default_rng(seed)
     demos = load_example_demonstrations()
     typer.echo(f"Learning a skill from {len(demos)} bundled demonstrations ...")
     skill = Skill.learn(demos, rng=rng, name="approach")
@@ -98,9 +132,13 @@ def demo(
         f"{100 * np.median(error):.1f} % (median) / {100 * error.max():.1f} % (max) of the GMR's"
     )
     typer.echo(f"  cylinder: {skill.cylinder.n_sections} sections; figure {out / 'skill.png'}")
+    return _Learned(demos, skill, phases, covariance, error)
 
-    setup = build_panda_setup(rng=rng, skill=skill)
-    report: dict[str, object] = {"kmp_covariance_error_max": float(error.max()), "runs": {}}
+
+def _run_scripted_users(out: Path, setup: Any, skill: Any, duration: float, report: dict[str, Any]) -> None:
+    """Run each scripted user for ``duration`` s: report["runs"][name], a printed line, rollout_<name>.png."""
+    from sctqp.viz import plot_rollout
+
     typer.echo(
         f"Closed loop at 1 kHz, {duration:g} s per scripted user (level: 0 on the directrix, 1 on the wall):"
     )
@@ -108,10 +146,17 @@ def demo(
         rollout = setup.loop.run(user, duration, q0=setup.q_start)
         summary = rollout.summary()
         summary["max_depth_beyond_wall_m"] = rollout.depth_beyond_wall(skill.cylinder)
-        report["runs"][name] = summary  # type: ignore[index]
+        report["runs"][name] = summary
         typer.echo(_format_summary(name, summary))
         plot_rollout(out / f"rollout_{name}.png", rollout, skill.cylinder, title=f"user: {name}")
 
+
+def _run_correction_mode(out: Path, setup: Any, learned: _Learned, report: dict[str, Any]) -> tuple[Any, Any]:
+    """The correction mode in closed loop: report["correction"], printed lines, correction.png and
+    rollout_correction.png; returns the rollout and the adapted cylinder."""
+    from sctqp.viz import plot_rollout, plot_skill
+
+    skill, phases = learned.skill, learned.phases
     typer.echo("Correction mode in closed loop: drive, trigger, push +z for 0.6 s, trigger, drive on.")
     correction_rollout, log = _run_correction(setup)
     displacement = np.linalg.norm(skill.directrix_displacement(), axis=1)
@@ -130,7 +175,7 @@ def demo(
     area_ratio = np.interp(grid, adapted.phases, adapted.section_areas()) / np.interp(
         grid, skill.original_cylinder.phases, skill.original_cylinder.section_areas()
     )
-    report["correction"]["section_area_ratio_range"] = [float(area_ratio.min()), float(area_ratio.max())]  # type: ignore[index]
+    report["correction"]["section_area_ratio_range"] = [float(area_ratio.min()), float(area_ratio.max())]
     typer.echo(
         f"  corrected at s = {log.phase:.2f}: directrix moved by up to {1e3 * displacement.max():.1f} mm "
         f"(at the goal: {1e3 * displacement[-1]:.2f} mm); section areas "
@@ -139,10 +184,10 @@ def demo(
     typer.echo(_format_summary("correction run", summary))
     plot_skill(
         out / "correction.png",
-        demos,
+        learned.demos,
         phases,
         skill.kmp.predict_mean_without_corrections(phases),
-        covariance,
+        learned.covariance,
         adapted,
         reference_cylinder=skill.original_cylinder,
         adapted_mean=skill.kmp.predict_mean(phases),
@@ -150,6 +195,15 @@ def demo(
         title="Skill adapted in correction mode: adapted mean (red), learned mean (blue)",
     )
     plot_rollout(out / "rollout_correction.png", correction_rollout, adapted, title="correction mode run")
+    return correction_rollout, adapted
+
+
+def _run_pick_template(
+    out: Path, setup: Any, skill: Any, rng: np.random.Generator, report: dict[str, Any]
+) -> tuple[Any, Any]:
+    """The pick template in closed loop: report["template"], printed lines, rollout_template.png; returns the
+    rollout and the lift skill."""
+    from sctqp.viz import plot_rollout
 
     typer.echo("Shared Control Template: approach -> descend -> grasp (close the gripper) -> lift -> hold.")
     pick_rollout, changes, lift, lifted = _run_pick(setup, skill, rng)
@@ -175,37 +229,37 @@ def demo(
     plot_rollout(
         out / "rollout_template.png", pick_rollout, lift.cylinder, title="SCT pick (lift tube shown)"
     )
-    rollout = pick_rollout
+    return pick_rollout, lift
 
-    if html:
-        from sctqp.robot.resources import find_model_file
-        from sctqp.viz import SkillScene
 
-        scene = SkillScene()
-        scene.add_robot(find_model_file("panda/panda.xml"), rollout.q[-1])
-        scene.add_cylinder("learned", skill.original_cylinder, colour="blue", opacity=0.2)
-        scene.add_cylinder("adapted", adapted, colour="red", opacity=0.2)
-        scene.add_cylinder("lift", lift.cylinder, colour="green", opacity=0.25)
-        scene.add_trajectory("pick_end_effector", rollout.ee_position, colour="orange")
-        scene.add_trajectory("correction_end_effector", correction_rollout.ee_position, colour="grey")
-        scene.animate_robot(rollout.q, duration=rollout.n_ticks * rollout.control_period)
-        scene.add_environment(setup.arm.environment_geoms())
-        scene.visualizer["/Grid"].set_property("visible", False)
-        framed = [
-            np.zeros((1, 3)),
-            setup.arm.data.xpos[1:],
-            rollout.ee_position,
-            *(
-                c.section_boundaries(8).reshape(-1, 3)
-                for c in (skill.original_cylinder, adapted, lift.cylinder)
-            ),
-        ]
-        scene.frame(np.concatenate(framed), direction=(1.0, -1.3, 0.6), margin=1.05)
-        path = scene.save_html(out / "scene.html")
-        typer.echo(f"  meshcat scene: {path}")
+def _write_scene(
+    out: Path, setup: Any, skill: Any, adapted: Any, lift: Any, rollouts: tuple[Any, Any]
+) -> None:
+    """scene.html: the pick (rollouts[0]) animated, the learned, adapted and lift tubes, the pick's and the
+    correction run's (rollouts[1]) paths, the table and the bottle, framed to fill the view."""
+    from sctqp.robot.resources import find_model_file
+    from sctqp.viz import SkillScene
 
-    (out / "report.json").write_text(json.dumps(report, indent=2))
-    typer.echo(f"Report: {out / 'report.json'}")
+    rollout, correction_rollout = rollouts
+    scene = SkillScene()
+    scene.add_robot(find_model_file("panda/panda.xml"), rollout.q[-1])
+    scene.add_cylinder("learned", skill.original_cylinder, colour="blue", opacity=0.2)
+    scene.add_cylinder("adapted", adapted, colour="red", opacity=0.2)
+    scene.add_cylinder("lift", lift.cylinder, colour="green", opacity=0.25)
+    scene.add_trajectory("pick_end_effector", rollout.ee_position, colour="orange")
+    scene.add_trajectory("correction_end_effector", correction_rollout.ee_position, colour="grey")
+    scene.animate_robot(rollout.q, duration=rollout.n_ticks * rollout.control_period)
+    scene.add_environment(setup.arm.environment_geoms())
+    scene.visualizer["/Grid"].set_property("visible", False)
+    framed = [
+        np.zeros((1, 3)),
+        setup.arm.data.xpos[1:],
+        rollout.ee_position,
+        *(c.section_boundaries(8).reshape(-1, 3) for c in (skill.original_cylinder, adapted, lift.cylinder)),
+    ]
+    scene.frame(np.concatenate(framed), direction=(1.0, -1.3, 0.6), margin=1.05)
+    path = scene.save_html(out / "scene.html")
+    typer.echo(f"  meshcat scene: {path}")
 
 
 def _run_correction(setup: Any) -> tuple[Any, Any]:

@@ -15,7 +15,6 @@ import os
 import weakref
 from pathlib import Path
 
-import numba
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -24,12 +23,21 @@ import mujoco
 from sctqp.errors import InvalidParameterError, ModelLoadError, SimulationError
 from sctqp.robot.model import RobotModel
 from sctqp.robot.resources import find_model_file
+from sctqp.sim.drive_kernels import (
+    COMMAND,
+    COMMAND_MAX,
+    COMMAND_MIN,
+    EFFECTIVE,
+    FEEDFORWARD,
+    RANGE_MAX,
+    RANGE_MIN,
+    as_slice,
+    drive_kernel,
+    limit_kernel,
+)
 from sctqp.sim.scene_parts import GeomKind, MujocoGripper, SceneGeom, close_renderers, environment_geoms
 
 __all__ = ["GeomKind", "MujocoArm", "MujocoGripper", "SceneGeom"]
-
-# rows of MujocoArm._drive_table
-_COMMAND_MIN, _COMMAND_MAX, _RANGE_MIN, _RANGE_MAX, _FEEDFORWARD, _COMMAND, _EFFECTIVE = range(7)
 
 
 class MujocoArm:
@@ -208,8 +216,8 @@ class MujocoArm:
             low[limited] = model.actuator_ctrlrange[self._servo_ids[limited], 0]
             high[limited] = model.actuator_ctrlrange[self._servo_ids[limited], 1]
         self.command_min, self.command_max = low, high
-        self._servo_ctrl = None if self._servo_ids is None else _as_slice(self._servo_ids)
-        self._damper_ctrl = None if self._damper_ids is None else _as_slice(self._damper_ids)
+        self._servo_ctrl = None if self._servo_ids is None else as_slice(self._servo_ids)
+        self._damper_ctrl = None if self._damper_ids is None else as_slice(self._damper_ids)
         self._damper_buffer = np.zeros(len(self.joint_names))
         # Position range of the servo target (actrange) or, without servos, of the joints; commands are cut
         # so that neither the target nor the velocity feed-forward pushes past it.
@@ -223,13 +231,13 @@ class MujocoArm:
         # int rows: where the target position is read, the servo and the damper ctrl index (-1: none).
         nv = len(self.joint_names)
         table = np.zeros((7, nv))
-        table[_COMMAND_MIN], table[_COMMAND_MAX] = low, high
-        table[_RANGE_MIN], table[_RANGE_MAX] = self._range_min, self._range_max
+        table[COMMAND_MIN], table[COMMAND_MAX] = low, high
+        table[RANGE_MIN], table[RANGE_MAX] = self._range_min, self._range_max
         if self._damper_ids is not None:
-            table[_FEEDFORWARD] = self._feedforward
+            table[FEEDFORWARD] = self._feedforward
         self._drive_table = table
-        self.command_min, self.command_max = table[_COMMAND_MIN], table[_COMMAND_MAX]
-        self._command, self._effective = table[_COMMAND], table[_EFFECTIVE]
+        self.command_min, self.command_max = table[COMMAND_MIN], table[COMMAND_MAX]
+        self._command, self._effective = table[COMMAND], table[EFFECTIVE]
         indices = np.full((3, nv), -1, dtype=np.intp)
         indices[0] = self._servo_act if self._servo_ids is not None else self.qpos_indices
         if self._servo_ids is not None:
@@ -382,7 +390,7 @@ class MujocoArm:
             raise InvalidParameterError(f"v must have shape {self._command.shape}, got {v.shape}")
         if n_steps < 1:
             raise InvalidParameterError(f"n_steps must be >= 1, got {n_steps}")
-        _drive_kernel(
+        drive_kernel(
             v,
             1.0 / (n_steps * self.timestep),
             self._drive_table,
@@ -398,7 +406,7 @@ class MujocoArm:
         """mj_step n_steps times with the command limited so that the target stays in its range meanwhile."""
         if n_steps <= 0:
             return
-        _limit_kernel(
+        limit_kernel(
             1.0 / (n_steps * self.timestep),
             self._drive_table,
             self._drive_indices,
@@ -458,65 +466,3 @@ class MujocoArm:
     def close(self) -> None:
         """Release the offscreen renderers (rendering again creates new ones)."""
         close_renderers(self._renderers)
-
-
-@numba.njit(cache=True)
-def _minimum(a: float, b: float) -> float:
-    """np.minimum of two floats (NaN propagates)."""
-    return a if (a <= b or a != a) else b
-
-
-@numba.njit(cache=True)
-def _maximum(a: float, b: float) -> float:
-    """np.maximum of two floats (NaN propagates)."""
-    return a if (a >= b or a != a) else b
-
-
-@numba.njit(cache=True)
-def _limit_kernel(
-    rate: float, table: np.ndarray, indices: np.ndarray, position_source: np.ndarray, ctrl: np.ndarray
-) -> None:
-    """table[_EFFECTIVE] = table[_COMMAND] cut so that the target moving at it for 1 / rate s stays within
-    [range_min, range_max]; written to ctrl at the servo indices, times the feed-forward at the damper ones.
-
-    table: (7, nv) float rows (see ``MujocoArm._map_actuators``); indices: (3, nv) int rows position index
-    into position_source, servo ctrl index, damper ctrl index (-1: no such actuator).
-    """
-    for j in range(table.shape[1]):
-        position = position_source[indices[0, j]]
-        low = _minimum((table[_RANGE_MIN, j] - position) * rate, 0.0)
-        high = _maximum((table[_RANGE_MAX, j] - position) * rate, 0.0)
-        value = _minimum(_maximum(table[_COMMAND, j], low), high)
-        table[_EFFECTIVE, j] = value
-        if indices[1, j] >= 0:
-            ctrl[indices[1, j]] = value
-        if indices[2, j] >= 0:
-            ctrl[indices[2, j]] = value * table[_FEEDFORWARD, j]
-
-
-@numba.njit(cache=True)
-def _drive_kernel(
-    v: np.ndarray,
-    rate: float,
-    table: np.ndarray,
-    indices: np.ndarray,
-    position_source: np.ndarray,
-    ctrl: np.ndarray,
-) -> None:
-    """table[_COMMAND] = v (nv,) clipped to [command_min, command_max], or zero when v . v is not finite (NaN
-    or inf anywhere, or an absurd magnitude), then `_limit_kernel`."""
-    square = 0.0
-    for j in range(v.shape[0]):
-        square += v[j] * v[j]
-    finite = math.isfinite(square)
-    for j in range(v.shape[0]):
-        clipped = _maximum(_minimum(v[j], table[_COMMAND_MAX, j]), table[_COMMAND_MIN, j])
-        table[_COMMAND, j] = clipped if finite else 0.0
-    _limit_kernel(rate, table, indices, position_source, ctrl)
-
-
-def _as_slice(indices: np.ndarray) -> slice | np.ndarray:
-    """A slice when the indices are consecutive (cheaper to assign through), else the index array."""
-    if len(indices) and np.all(np.diff(indices) == 1):
-        return slice(int(indices[0]), int(indices[-1]) + 1)
-    return indices
