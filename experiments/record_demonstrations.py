@@ -5,11 +5,12 @@ executed in MuJoCo (joint velocities through :meth:`MujocoArm.apply_joint_veloci
 a minimum-jerk path whose start, via-point and duration vary per demonstration, while the hand keeps pointing
 down. The bottle is placed anew for every demonstration (up to 5 cm from its nominal pose) and the recorded
 hand positions are expressed relative to the bottle's base (the object frame of
-:mod:`sctqp.study.tasks`). Skills: ``approach`` (from varied starts to the pre-grasp point above the
+:mod:`sctqp.tasks.pick`). Skills: ``approach`` (from varied starts to the pre-grasp point above the
 bottle), ``descend`` (pre-grasp -> grasp), ``lift`` (grasp, gripper closed -> 20 cm up).
 
-Writes ``sctqp/tasks/pick/data/pick_{skill}.csv`` (DemonstrationSet CSV: demo,t,x,y,z, m in the object frame) and
-``sctqp/tasks/pick/data/pick_{skill}_orientations.csv`` (demo,t,qw,qx,qy,qz: the hand's orientation in the world).
+Writes ``sctqp/tasks/pick/data/pick_{skill}.csv`` (DemonstrationSet CSV: demo,t,x,y,z, m in the object
+frame) and ``pick_{skill}_orientations.csv`` beside it (demo,t,qw,qx,qy,qz: the hand's orientation in the
+world).
 
 Run: ``python experiments/record_demonstrations.py [--out DIR] [--seed N] [--n-demos N]``.
 """

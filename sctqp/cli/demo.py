@@ -114,7 +114,7 @@ def _learn_skill(out: Path, rng: np.random.Generator) -> _Learned:
     """Learn the "approach" skill from the bundled demonstrations; write skill.png and print its figures."""
     from sctqp.cylinder import GeneralizedCylinder
     from sctqp.demos import load_example_demonstrations
-    from sctqp.skill import Skill
+    from sctqp.skills import Skill
     from sctqp.viz import plot_skill
 
     demos = load_example_demonstrations()
@@ -265,7 +265,7 @@ def _write_scene(
 def _run_correction(setup: Any) -> tuple[Any, Any]:
     """Closed-loop correction: forward for 1.5 s, correction (push +z) for 0.6 s, forward again for 5.9 s."""
     from sctqp.sim.users import ConstantUser, ScheduledUser
-    from sctqp.supervisors import CorrectionSupervisor
+    from sctqp.templates.supervisors import CorrectionSupervisor
 
     along = setup.users["along_directrix"]
     user = ScheduledUser([(0.0, along), (1.5, ConstantUser([0.0, 0.0, 1.0])), (2.1, along)])
@@ -276,11 +276,11 @@ def _run_correction(setup: Any) -> tuple[Any, Any]:
 
 def _run_pick(setup: Any, approach: Any, rng: np.random.Generator) -> tuple[Any, list, Any, float]:
     """The pick template (approach, descend, grasp, lift, hold) on the arm and the scene's bottle."""
-    from sctqp.sim.scenarios import build_pick_template
-    from sctqp.sim.users import PersonViewUser
-    from sctqp.skill import Skill
+    from sctqp.skills import Skill
     from sctqp.study.users import PickIntent
-    from sctqp.supervisors import TemplateSupervisor
+    from sctqp.tasks.pick import build_pick_template
+    from sctqp.templates.supervisors import TemplateSupervisor
+    from sctqp.trials.view import PersonViewUser
 
     approach = Skill(approach.kmp.copy(), name="approach")
     approach.reset_corrections()

@@ -1,7 +1,7 @@
 """The study's goal-directed pick intent: waypoints relative to the seen object, gripper presses, lifting.
 
 :class:`PickIntent` alone is an unimpaired 3-axis user (``intent(view: PersonView) -> UserOutput``, see
-:mod:`sctqp.study.view`); :class:`ObstacleAwarePickIntent` also routes over the obstacles it sees. Both see
+:mod:`sctqp.trials.view`); :class:`ObstacleAwarePickIntent` also routes over the obstacles it sees. Both see
 only the view, never the tube or a state's goal; :mod:`sctqp.study.users` composes them with impairments and
 an interface (and re-exports them).
 """
@@ -15,7 +15,7 @@ import numpy as np
 
 from sctqp.errors import InvalidParameterError
 from sctqp.study.impairments import Fatigue, as_float, finite_vector
-from sctqp.study.view import PersonView, UserOutput
+from sctqp.trials.view import PersonView, UserOutput
 
 __all__ = ["DEFAULT_STATE_PHASES", "PHASES", "ObstacleAwarePickIntent", "PickIntent"]
 

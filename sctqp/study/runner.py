@@ -135,7 +135,7 @@ def study_grid(
     max_time: float = 60.0,
 ) -> list[TrialSpec]:
     """The full study: per task its :data:`TASK_CONDITIONS` (or those of ``conditions`` it has), T2 at every
-    perception error of :data:`~sctqp.study.tasks.PERCEPTION_ERRORS`, every severity and interface;
+    perception error of :data:`~sctqp.tasks.pick.PERCEPTION_ERRORS`, every severity and interface;
     ``users`` user seeds from ``first_seed``, users outermost.
 
     Raises:

@@ -1,7 +1,8 @@
-"""A live teleoperation session: the pick template on the MuJoCo Panda, driven by a person, paced to the wall.
+"""A live teleoperation session: the study's trial pipeline driven by a person, paced to the wall clock.
 
-:class:`TeleopSession` holds the arm, the controller, the template and the correction mode and runs one
-control tick at a time from the person's :class:`~sctqp.teleop.keyboard.Intent` (no I/O, no clock: testable).
+:class:`TeleopSession` is the live front end of :class:`~sctqp.trials.trial.Trial` (the study's is
+:func:`sctqp.study.trial.run_trial`): it runs one control tick at a time from the person's
+:class:`~sctqp.teleop.keyboard.Intent` (no I/O, no clock: testable).
 :func:`run_teleop` wires it to the terminal or a gamepad, a :class:`~sctqp.teleop.pacing.Pacer`, the status
 line and the live meshcat view.
 """
@@ -19,24 +20,21 @@ from types import FrameType
 import numpy as np
 
 from sctqp.errors import InvalidFileError, SctqpError, SimulationError
-from sctqp.skills import DEFAULT_CORRECTION_WIDTH, Skill
+from sctqp.skills import Skill
 from sctqp.teleop.gamepad import GAMEPAD_HELP, GamepadInput, GamepadUnavailableError, open_gamepad
 from sctqp.teleop.keyboard import KEY_HELP, Intent, KeyboardInput, RawTerminal, parse_keys
 from sctqp.teleop.pacing import Pacer
 from sctqp.teleop.status_line import Snapshot, format_status
+from sctqp.trials.corrections import PlacedCorrection
+from sctqp.trials.settings import TrialSettings
+from sctqp.trials.trial import Trial
+from sctqp.trials.view import UserOutput
 
 __all__ = ["BUNDLED", "INPUT_DEVICES", "TeleopSession", "check_source", "load_source", "run_teleop"]
 
 #: The special source meaning "the skill learned from the bundled example demonstrations (seed 0)".
 BUNDLED = Path("bundled")
 INPUT_DEVICES = ("keyboard", "gamepad")
-#: The correction's deformation is updated at this rate (Hz): one update takes most of a 1 ms tick.
-CORRECTION_UPDATE_RATE = 50.0
-#: Phase per second the preview point moves while its key is held.
-PREVIEW_RATE = 0.2
-#: Correction widths (m of path) the [ and ] keys step through by this factor, within these bounds.
-WIDTH_FACTOR = 1.25
-WIDTH_RANGE = (0.02, 2.0)
 STATUS_PERIOD = 0.1  # s of wall time between status lines
 INPUT_PERIOD = 0.005  # s between input polls
 VIEW_SWITCH_INTERVAL = 0.0002  # s, the interpreter's thread switch interval while the view runs
@@ -79,209 +77,183 @@ def load_source(source: Path) -> Skill:
     return skill
 
 
+#: Actions that are the trial's buttons (the pipeline handles them as a simulated user's presses).
+_BUTTONS = {"gripper": "gripper", "correct": "correct", "previous_state": "back"}
+#: s, the longest live session (the trial's time limit).
+SESSION_LIMIT = 24 * 3600.0
+
+
 class TeleopSession:
-    """The pick template (approach from ``approach``, then descend, lift, hold at the bundled bottle) on the
-    MuJoCo Panda, one control tick at a time; the person operates the gripper (closing it in descend lifts).
+    """The live front end of the trial pipeline: task ``task`` in condition ``condition`` on the MuJoCo Panda,
+    one control tick per :meth:`tick` from the person's :class:`~sctqp.teleop.keyboard.Intent`.
+
+    The trial (:class:`~sctqp.trials.trial.Trial`) is the study's: the same task, template, skills, guards
+    and outcome test; the person's keys are its buttons ("gripper", "back", "correct": the placed correction
+    mode, :class:`~sctqp.trials.corrections.PlacedCorrection`), plus the live session's own actions (next
+    state, reset, correction width, quit).
 
     Args:
-        approach: the approach skill (world frame, ending above the bottle like the bundled one).
-        control_rate: Hz, a divisor of the 1 kHz physics rate.
+        approach: a world-frame approach skill replacing the task's (e.g. from a skill file), or None.
+        control_rate: Hz, a divisor of the 1 kHz physics rate. task: a declared task (default "T1").
+        condition: "C1" (default: the person's gripper key closes the gripper; closing it in descend lifts),
+            "C0", "C2" or "C3" (C3: the driving correction instead of the placed one).
 
     Raises:
-        InvalidParameterError: a control rate that does not divide the physics rate.
+        InvalidParameterError: a control rate that does not divide the physics rate, an unknown task or
+            condition.
     """
 
-    def __init__(self, approach: Skill, *, control_rate: float = 1000.0) -> None:
-        from sctqp.sim.scenarios import build_panda_setup
-        from sctqp.tasks.pick import build_pick_template
-
-        rng = np.random.default_rng(0)
-        setup = build_panda_setup(rng=rng, skill=approach, control_rate=control_rate)
-        template, _ = build_pick_template(approach, rng=rng, user_gripper=True)
-        self.setup = setup
-        self.arm = setup.arm
-        self.controller = setup.controller
-        self.template = template
-        self.period = setup.loop.control_period
-        self.substeps = setup.loop.substeps
-        self.q_start = setup.q_start
-        gripper = self.arm.gripper
-        assert gripper is not None  # the bundled scene has one
-        self.gripper = gripper
-        template.attach(self.controller)
-        self.arm.reset(self.q_start)
-        self.gripper.open()
-        self.time = 0.0
-        self.ticks = 0
+    def __init__(
+        self,
+        approach: Skill | None = None,
+        *,
+        control_rate: float = 1000.0,
+        task: str = "T1",
+        condition: str = "C1",
+    ) -> None:
+        settings = TrialSettings(
+            task=task,
+            condition=condition,
+            control_rate=control_rate,
+            max_time=SESSION_LIMIT,
+            stop_on_success=False,
+            skills=None if approach is None else {"approach": approach},
+        )
+        self.correction_mode = PlacedCorrection(settings.dt)
+        correction = None if condition == "C3" else self.correction_mode
+        self.trial = Trial(settings, correction=correction)
+        self.arm = self.trial.arm
+        self.controller = self.trial.controller
+        self.template = self.trial.template
+        self.gripper = self.trial.gripper
+        self.period = settings.dt
+        self.q_start = self.trial.world.q_start
         self.command = np.zeros(3)
         self.status = "-"
         self.level = math.nan
         self.phase = 0.0
-        self.width = float(DEFAULT_CORRECTION_WIDTH)
-        self.correction = "off"
-        self.preview_phase = math.nan
-        self.corrected_skill: Skill | None = None
-        self.original_directrix: np.ndarray | None = None
         self.message = ""
         self.quit = False
         self.cylinder_version = 0  # bumped whenever the enforced tube changes (the view redraws it)
-        self._last_correction_update = -math.inf
+        self._buttons: set[str] = set()
+        self._announced_success = False
         self._warnings = self.arm.data.warning.number
+
+    @property
+    def time(self) -> float:
+        """s of session time."""
+        return self.trial.time
+
+    @property
+    def ticks(self) -> int:
+        return self.trial.ticks
+
+    @property
+    def correction(self) -> str:
+        """The placed correction's mode: "off", "placing" or "correcting"."""
+        return self.correction_mode.mode
+
+    @property
+    def preview_phase(self) -> float:
+        return self.correction_mode.preview_phase
+
+    @property
+    def width(self) -> float:
+        return self.correction_mode.width
+
+    @property
+    def original_directrix(self) -> np.ndarray | None:
+        return self.correction_mode.original_directrix
 
     # -------------------------------------------------------------- actions
     def act(self, action: str) -> None:
         """Apply one action (names from :data:`sctqp.teleop.keyboard.ACTION_KEYS` / the gamepad's)."""
-        t = self.time
+        correcting = self.correction_mode.engaged
         if action == "quit":
             self.quit = True
-        elif action == "gripper":
-            midpoint = 0.5 * (self.gripper.open_opening + self.gripper.closed_opening)
-            if self.gripper.target > midpoint:
-                self.gripper.close()
-                self.template.raise_event("gripper_closed")
-                self.message = "gripper closing"
-            else:
-                self.gripper.open()
-                self.template.raise_event("gripper_opened")
-                self.message = "gripper opening"
-        elif action == "correct":
-            self._cycle_correction()
-        elif action in ("narrower", "wider"):
-            factor = WIDTH_FACTOR if action == "wider" else 1.0 / WIDTH_FACTOR
-            self.width = min(max(self.width * factor, WIDTH_RANGE[0]), WIDTH_RANGE[1])
-            self.message = f"correction width {self.width:.2f} m" + (
-                " (applies to the next correction)" if self.correction == "correcting" else ""
-            )
-        elif action in ("previous_state", "next_state", "reset") and self.correction != "off":
+        elif action in ("previous_state", "next_state", "reset") and correcting:
             self.message = "end the correction first (c)"
-        elif action == "previous_state":
-            change = self.template.step_back(t)
-            self.message = (
-                f"back to {change.target}" if change else f"{self.template.active.name} has no way back"
-            )
-            self._tube_changed()
+        elif action in _BUTTONS:
+            self._buttons.add(_BUTTONS[action])
+        elif action in ("narrower", "wider"):
+            self.correction_mode.widen(action == "wider")
+            self.message = self.correction_mode.message
         elif action == "next_state":
             self._next_state()
         elif action == "reset":
-            self.arm.reset(self.q_start)
-            self.gripper.open()
-            self.template.reset(t)
-            self._tube_changed()
+            self.trial.restart()
             self.message = "reset: back to the start"
         elif action == "stop":
             self.message = "stop"
 
     def _next_state(self) -> None:
-        transitions = self.template.active.transitions
-        if not transitions:
-            self.message = f"{self.template.active.name} is the last state"
+        template = self.template
+        if template is None or not template.active.transitions:
+            self.message = "there is no next state"
             return
-        target = transitions[0].target
-        # the template has no public "go to"; _enter is its own transition step (logged in its history)
-        self.template._enter(self.time, target, "the user asked for the next state")
-        self._apply_gripper_action()
-        self._tube_changed()
+        target = template.active.transitions[0].target
+        template.go_to(self.time, target, "the user asked for the next state")
+        self.trial.metrics.record_state(target, self.time)
         self.message = f"next: {target}"
-
-    def _tube_changed(self) -> None:
-        self.cylinder_version += 1
-
-    def _cycle_correction(self) -> None:
-        skill = self.template.active.skill
-        if self.correction == "off":
-            self.correction = "placing"
-            self.preview_phase = min(max(self.phase, 0.0), 1.0)
-            self.message = "placing: hold , . to move the preview point, c to start correcting"
-        elif self.correction == "placing":
-            try:
-                skill.begin_correction(self.preview_phase, width=self.width)
-            except SctqpError as error:
-                self.correction = "off"
-                self.message = f"correction refused: {error}"
-                return
-            self.corrected_skill = skill
-            self.original_directrix = skill.cylinder.centers.copy()
-            self.correction = "correcting"
-            self._last_correction_update = -math.inf
-            self.message = "correcting: move keys deform the skill, c to finish"
-        else:
-            assert self.corrected_skill is not None
-            self.controller.set_cylinder(self.corrected_skill.end_correction())
-            self.corrected_skill = None
-            self.original_directrix = None
-            self.correction = "off"
-            self.preview_phase = math.nan
-            self._tube_changed()
-            self.message = "correction done: the adapted skill runs"
-
-    def _apply_gripper_action(self) -> None:
-        action = self.template.take_gripper_action()
-        if action == "open":
-            self.gripper.open()
-        elif action == "close":
-            self.gripper.close()
 
     # -------------------------------------------------------------- one tick
     def tick(self, intent: Intent) -> None:
-        """One control tick with the person's ``intent``: actions, template, correction, controller, physics.
+        """One control tick with the person's ``intent``: actions, then the trial's tick.
 
         Raises:
             SimulationError: MuJoCo raised a warning (NaN state, buffer overflow...).
         """
         for action in intent.actions:
             self.act(action)
-        t = self.time
         axes = np.clip(np.asarray(intent.axes, dtype=np.float64), -1.0, 1.0)
         self.command = axes
-        sent = axes
-        if self.correction == "placing":
-            self.preview_phase = min(
-                max(self.preview_phase + intent.preview * PREVIEW_RATE * self.period, 0.0), 1.0
-            )
-            sent = np.zeros(3)
-        elif self.correction == "correcting":
-            sent = np.zeros(3)
-            self._correct(axes, t)
-        else:
-            query = self.controller.last_query
-            margin = 1.0 if query is None else float(query.margin)
-            change = self.template.update(t, self.phase, margin, self.arm.ee_position())
-            if change is not None:
-                self.message = f"{change.source} -> {change.target}: {change.reason}"
-                self._tube_changed()
-            self._apply_gripper_action()
-            if self.template.holding:
-                sent = np.zeros(3)
-        result = self.controller.step(self.arm.q(), sent, t, t)
-        self.arm.apply_joint_velocity(result.velocity, self.period)
-        self.arm.step(self.substeps)
+        self.correction_mode.preview = float(intent.preview)
+        output = UserOutput(axes, frozenset(self._buttons))
+        self._buttons.clear()
+        before = self._observed()
+        self.trial.tick(lambda view: output)
+        self._report(before)
         if self._warnings.any():
             self.arm.check_warnings()
             raise SimulationError("MuJoCo warning counters are nonzero")
-        self.status = result.status.name
-        diag = result.diagnostics
-        if math.isfinite(diag.phase):
-            self.phase = float(diag.phase)
-        self.level = float(diag.level)
-        self.ticks += 1
-        self.time = self.ticks * self.period
+        result = self.trial.last_step
+        if result is not None:
+            self.status = result.status.name
+            diag = result.diagnostics
+            if math.isfinite(diag.phase):
+                self.phase = float(diag.phase)
+            self.level = float(diag.level)
 
-    def _correct(self, axes: np.ndarray, t: float) -> None:
-        skill = self.corrected_skill
-        assert skill is not None
-        period = 1.0 / CORRECTION_UPDATE_RATE
-        if t - self._last_correction_update < period - 1e-12:
-            return
-        step = 0.0 if not math.isfinite(self._last_correction_update) else t - self._last_correction_update
-        self._last_correction_update = t
-        try:
-            cylinder = skill.correct(axes, step)
-            velocity = skill.section_velocity(min(max(self.phase, 0.0), 1.0), step) if step > 0 else None
-            self.controller.set_cylinder(cylinder, section_velocity=velocity)
-        except Exception as error:  # a refused step keeps the current tube, still (as CorrectionSupervisor)
-            self.controller.set_cylinder(skill.cylinder)
-            self.message = f"correction step refused: {type(error).__name__}"
-        self._tube_changed()
+    def _observed(self) -> tuple[object, ...]:
+        template = self.template
+        history = 0 if template is None else len(template.history)
+        return (id(self.controller.cylinder), history, self.gripper.target, self.correction_mode.message)
+
+    def _report(self, before: tuple[object, ...]) -> None:
+        """The session's message after a tick: a state change, the gripper, the correction, the outcome."""
+        cylinder, history, gripper, correction = before
+        if id(self.controller.cylinder) != cylinder or self.correction_mode.engaged:
+            self.cylinder_version += 1
+        if self.gripper.target != gripper:
+            self.message = "gripper closing" if self.gripper.target < gripper else "gripper opening"
+        if self.correction_mode.message != correction:
+            self.message = self.correction_mode.message
+        template = self.template
+        if template is not None and len(template.history) > history:
+            change = template.history[-1]
+            self.message = f"{change.source} -> {change.target}: {change.reason}"
+        if self.trial.success and not self._announced_success:
+            self._announced_success = True
+            self.message = f"done: the task succeeded in {self.trial.time_s:.1f} s"
+
+    def outcome(self) -> str:
+        """One line on the trial's outcome (success, time, state changes)."""
+        result = self.trial.result()
+        verdict = f"succeeded in {result.time_s:.1f} s" if result.success else "not completed"
+        return (
+            f"{result.task} ({result.condition}): {verdict}; {len(result.states) - 1} state changes, "
+            f"{result.fallbacks} hand-overs to manual"
+        )
 
     def snapshot(self, pacer: Pacer | None = None) -> Snapshot:
         """What the status line and the view show now."""
@@ -289,7 +261,7 @@ class TeleopSession:
         midpoint = 0.5 * (self.gripper.open_opening + self.gripper.closed_opening)
         return Snapshot(
             time=self.time,
-            state=self.template.active.name,
+            state="-" if self.template is None else self.template.active.name,
             phase=self.phase,
             level=self.level,
             status=self.status,
@@ -482,5 +454,6 @@ def _loop(
         f"worst {1e3 * pacer.worst_lateness:.1f} ms late, schedule dropped {pacer.dropped_time:.2f} s, "
         f"real-time factor {pacer.real_time_factor():.2f}\r\n"
     )
+    out.write(f"outcome: {session.outcome()}\r\n")
     out.flush()
     return 0

@@ -192,7 +192,7 @@ class TemplateSupervisor:
 class CorrectionLog:
     """What a correction did: start and end time (s), phase s_hat, the skill's name, the number of
     deformation updates, how many of those got an invalid command (integrated as zero), failed in the skill
-    or were limited (the full step would have folded the tube: :class:`sctqp.skill.CorrectionStep`), the
+    or were limited (the full step would have folded the tube: :class:`sctqp.skills.CorrectionStep`), the
     command time applied (s: the applied fractions times the update period), the smallest fold level left,
     the last failure."""
 

@@ -193,22 +193,24 @@ class PlacedCorrection(Correction):
             self.message = "placing: hold , . to move the preview point, c to start correcting"
             return
         if self.mode == "placing":
-            skill = template.active.skill
-            try:
-                skill.begin_correction(self.preview_phase, width=self.width)
-            except SctqpError as error:
-                self._off()
-                self.message = f"correction refused: {error}"
-                return
-            self.skill = skill
-            self.original_directrix = skill.cylinder.centers.copy()
-            self.mode = "correcting"
-            self._last_update = -math.inf
-            self.started += 1
-            self.message = "correcting: move keys deform the skill, c to finish"
+            self._begin(template.active.skill, controller)
             return
         super().toggle(template, controller)
         self._off()
+
+    def _begin(self, skill: Skill, controller: SharedController) -> None:
+        try:
+            skill.begin_correction(self.preview_phase, width=self.width)
+        except SctqpError as error:
+            self._off()
+            self.message = f"correction refused: {error}"
+            return
+        self.skill = skill
+        self.original_directrix = skill.cylinder.centers.copy()
+        self.mode = "correcting"
+        self._last_update = -math.inf
+        self.started += 1
+        self.message = "correcting: move keys deform the skill, c to finish"
 
     def interrupt(self, template: SharedControlTemplate, controller: SharedController) -> None:
         super().interrupt(template, controller)
