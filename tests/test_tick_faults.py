@@ -438,11 +438,26 @@ def _kernel_signatures() -> dict[str, int]:
     import numba
 
     from sctqp.control import objective, qp
-    from sctqp.control.constraints import _row_kernels, joint_limits
+    from sctqp.control.constraints import (
+        _cap_kernels,
+        _row_common,
+        _row_kernels,
+        _slope_kernels,
+        joint_limits,
+    )
     from sctqp.cylinder import _locate
 
     counts = {}
-    for module in (objective, qp, _row_kernels, joint_limits, _locate):
+    for module in (
+        objective,
+        qp,
+        _row_kernels,
+        _row_common,
+        _slope_kernels,
+        _cap_kernels,
+        joint_limits,
+        _locate,
+    ):
         for name in dir(module):
             kernel = getattr(module, name)
             if isinstance(kernel, numba.core.registry.CPUDispatcher):

@@ -1,6 +1,6 @@
 """Input mappings: user command u in [-1, 1]^3 -> desired end-effector twist (world frame).
 
-Command conditioning (all mappings):
+Command conditioning (all mappings; :class:`~sctqp.control.command_conditioning.CommandConditioner`):
 
 * a command that is not 3 finite real numbers (a (3,) array of a float or integer dtype, or a list/tuple of
   int, float or numpy real scalars; no bool, str, complex or object) is replaced by zero and reported
@@ -38,237 +38,26 @@ from typing import Literal
 
 import numpy as np
 
+from sctqp.control.command_conditioning import CommandConditioner
 from sctqp.control.protocols import OrientationReference
+from sctqp.control.rotations import relative_log, rotation_log
 from sctqp.control.status import InputStatus
 from sctqp.errors import InvalidParameterError
+
+__all__ = [
+    "AngularVelocityMapping",
+    "InputMapping",
+    "LinearFrame",
+    "LinearVelocityMapping",
+    "OrientationMode",
+    "rotation_log",  # moved to sctqp.control.rotations; re-exported here
+]
 
 LinearFrame = Literal["world", "tool", "cylinder"]
 OrientationMode = Literal["hold", "reference", "track", "free"]
 
 
-def rotation_log(rotation: np.ndarray) -> tuple[float, float, float]:
-    """Rotation vector (axis * angle, rad) of a rotation matrix (3, 3), as Python floats.
-
-    Robust near 0 and near pi. Cheaper than array-returning alternatives for a single 3x3 matrix.
-    """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rotation, dtype=np.float64).tolist()
-    return _rotation_log_entries(r00, r01, r02, r10, r11, r12, r20, r21, r22)
-
-
-def _rotation_log_entries(
-    r00: float,
-    r01: float,
-    r02: float,
-    r10: float,
-    r11: float,
-    r12: float,
-    r20: float,
-    r21: float,
-    r22: float,
-) -> tuple[float, float, float]:
-    """:func:`rotation_log` of the matrix with these entries (row-major), Python floats."""
-    cos_angle = 0.5 * (r00 + r11 + r22 - 1.0)
-    cos_angle = min(1.0, max(-1.0, cos_angle))
-    sx = 0.5 * (r21 - r12)
-    sy = 0.5 * (r02 - r20)
-    sz = 0.5 * (r10 - r01)
-    sin_angle = math.sqrt(sx * sx + sy * sy + sz * sz)
-    angle = math.atan2(sin_angle, cos_angle)
-    if angle < 1e-6:
-        return sx, sy, sz  # first order: log(R) ~ vee((R - R^T) / 2)
-    if angle < math.pi - 1e-4:
-        k = angle / sin_angle
-        return k * sx, k * sy, k * sz
-    # near pi: axis from the symmetric part, sign from the skew part
-    xx = max(0.0, (r00 + 1.0) * 0.5)
-    yy = max(0.0, (r11 + 1.0) * 0.5)
-    zz = max(0.0, (r22 + 1.0) * 0.5)
-    ax, ay, az = math.sqrt(xx), math.sqrt(yy), math.sqrt(zz)
-    if ax >= ay and ax >= az:
-        ay = math.copysign(ay, r01 + r10)
-        az = math.copysign(az, r02 + r20)
-        if sx < 0.0:
-            ax, ay, az = -ax, -ay, -az
-    elif ay >= az:
-        ax = math.copysign(ax, r01 + r10)
-        az = math.copysign(az, r12 + r21)
-        if sy < 0.0:
-            ax, ay, az = -ax, -ay, -az
-    else:
-        ax = math.copysign(ax, r02 + r20)
-        ay = math.copysign(ay, r12 + r21)
-        if sz < 0.0:
-            ax, ay, az = -ax, -ay, -az
-    norm = math.sqrt(ax * ax + ay * ay + az * az)
-    return angle * ax / norm, angle * ay / norm, angle * az / norm
-
-
-def _relative_log(a: list[list[float]], b: list[list[float]]) -> tuple[float, float, float]:
-    """log3(A B^T) (3,) rad of two rotations given as nested lists of entries (row-major)."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = b
-    # entry (i, j) of A B^T = row i of A . row j of B
-    return _rotation_log_entries(
-        a00 * b00 + a01 * b01 + a02 * b02,
-        a00 * b10 + a01 * b11 + a02 * b12,
-        a00 * b20 + a01 * b21 + a02 * b22,
-        a10 * b00 + a11 * b01 + a12 * b02,
-        a10 * b10 + a11 * b11 + a12 * b12,
-        a10 * b20 + a11 * b21 + a12 * b22,
-        a20 * b00 + a21 * b01 + a22 * b02,
-        a20 * b10 + a21 * b11 + a22 * b12,
-        a20 * b20 + a21 * b21 + a22 * b22,
-    )
-
-
 _FEEDFORWARD_MAX_GAP = 0.1  # s: the tracked reference's rate is not taken over a longer gap between ticks
-
-_REAL_SCALARS = (float, int, np.floating, np.integer)  # bool (an int subclass) is refused separately
-_REAL_KINDS = frozenset("fiu")  # numpy dtype kinds accepted in a command array: float, signed, unsigned
-
-
-class _CommandConditioner:
-    """Validation, clipping, deadzone, norm limit, staleness and clock checks, shared by the mappings.
-
-    clock_tolerance (s): how far in the future (negative age) a command may be stamped before it counts as
-    a clock fault.
-    """
-
-    def __init__(
-        self, max_speed: float, deadzone: float, timeout: float, stop_time: float, clock_tolerance: float
-    ) -> None:
-        if not (math.isfinite(max_speed) and max_speed > 0.0):
-            raise InvalidParameterError(f"max_speed must be a finite value > 0, got {max_speed}")
-        if not (math.isfinite(deadzone) and 0.0 <= deadzone < 1.0):
-            raise InvalidParameterError(f"deadzone must be in [0, 1), got {deadzone}")
-        if not (math.isfinite(timeout) and timeout > 0.0):
-            raise InvalidParameterError(f"timeout must be > 0 s, got {timeout}")
-        if not (math.isfinite(stop_time) and stop_time >= 0.0):
-            raise InvalidParameterError(f"stop_time must be >= 0 s, got {stop_time}")
-        if not (math.isfinite(clock_tolerance) and clock_tolerance >= 0.0):
-            raise InvalidParameterError(f"clock_tolerance must be finite and >= 0 s, got {clock_tolerance}")
-        self.max_speed = float(max_speed)
-        self.deadzone = float(deadzone)
-        self.timeout = float(timeout)
-        self.stop_time = float(stop_time)
-        self.clock_tolerance = float(clock_tolerance)
-        self._deadzone_scale = 1.0 / (1.0 - self.deadzone)
-        self.last_fresh = np.zeros(6)  # last fresh desired (linear, angular), world frame
-        self.clock_fault = False  # the last stale_factor call found a clock fault
-        self.reset_clock()
-
-    def reset_clock(self) -> None:
-        """Forget the previous tick's time, a command stamped in the future and any stop ramp."""
-        self._previous_now = -math.inf
-        self._future_stamp = math.nan  # command_time of the last command found stamped in the future
-        self._factor = 1.0  # fraction of last_fresh sent on the previous tick
-        self._ramp_now = math.nan  # now at the start of the current clock-fault ramp
-        self._ramp_from = 1.0  # factor at the start of that ramp
-
-    def condition(self, command: object) -> tuple[float, float, float] | None:
-        """Clip, deadzone, norm-limit; None if the command is not 3 real numbers (bool, str, complex,
-        object: invalid) or not finite."""
-        if type(command) is np.ndarray and command.dtype == np.float64:
-            if command.shape != (3,):
-                return None
-            c0, c1, c2 = command.tolist()
-        else:
-            values = _real_triple(command)
-            if values is None:
-                return None
-            c0, c1, c2 = values
-        if not (math.isfinite(c0) and math.isfinite(c1) and math.isfinite(c2)):
-            return None
-        dz = self.deadzone
-        scale = self._deadzone_scale
-        # clip to [-1, 1], then the deadzone (continuous at dz), per axis
-        c0 = 1.0 if c0 > 1.0 else (-1.0 if c0 < -1.0 else c0)
-        c1 = 1.0 if c1 > 1.0 else (-1.0 if c1 < -1.0 else c1)
-        c2 = 1.0 if c2 > 1.0 else (-1.0 if c2 < -1.0 else c2)
-        m0 = abs(c0) - dz
-        m1 = abs(c1) - dz
-        m2 = abs(c2) - dz
-        o0 = math.copysign(m0 * scale, c0) if m0 > 0.0 else 0.0
-        o1 = math.copysign(m1 * scale, c1) if m1 > 0.0 else 0.0
-        o2 = math.copysign(m2 * scale, c2) if m2 > 0.0 else 0.0
-        norm_sq = o0 * o0 + o1 * o1 + o2 * o2
-        if norm_sq > 1.0:
-            norm = math.sqrt(norm_sq)
-            return o0 / norm, o1 / norm, o2 / norm
-        return o0, o1, o2
-
-    def stale_factor(self, command_time: float, now: float) -> float | None:
-        """None if the command is fresh; else the fraction in [0, 1] of the last fresh velocity to send.
-
-        Stale: age = now - command_time above ``timeout`` (ramp to zero over ``stop_time`` from the
-        timeout), or a time that is not finite (zero at once). Clock fault (``clock_fault`` set): ``now``
-        earlier than the previous call's, or a command stamped more than ``clock_tolerance`` in the future
-        (that command stays refused); the velocity ramps to zero over ``stop_time`` of ``now``. The factor
-        never rises before a fresh command.
-        """
-        previous = self._previous_now
-        age = now - command_time
-        if now >= previous and age >= -self.clock_tolerance and command_time != self._future_stamp:
-            self._previous_now = now
-            self.clock_fault = False
-            if age <= self.timeout:  # fresh (NaN or inf fails the test)
-                self._factor = 1.0
-                return None
-            if not math.isfinite(age):
-                factor = 0.0
-                if now == math.inf:
-                    self._previous_now = previous  # keep a finite reference for the next tick
-            elif self.stop_time <= 0.0:
-                factor = 0.0
-            else:
-                factor = max(0.0, 1.0 - (age - self.timeout) / self.stop_time)
-            if factor > self._factor:
-                factor = self._factor
-            self._factor = factor
-            self._ramp_now = math.nan
-            return factor
-        if not math.isfinite(age):  # a time that is not finite: stale, stop at once
-            if math.isfinite(now):
-                self._previous_now = now
-            self.clock_fault = False
-            self._factor = 0.0
-            self._ramp_now = math.nan
-            return 0.0
-        self.clock_fault = True
-        self._previous_now = now
-        if age < -self.clock_tolerance:
-            self._future_stamp = command_time
-        if not (now >= self._ramp_now):  # a new ramp, or the clock went back during one: restart from here
-            self._ramp_now = now
-            self._ramp_from = self._factor
-        if self.stop_time <= 0.0:
-            factor = 0.0
-        else:
-            factor = max(0.0, self._ramp_from - (now - self._ramp_now) / self.stop_time)
-        self._factor = factor
-        return factor
-
-
-def _real_triple(command: object) -> tuple[float, float, float] | None:
-    """Three Python floats from a sequence or array of 3 real numbers; None for anything else."""
-    if isinstance(command, (list, tuple)):
-        if len(command) != 3:
-            return None
-        for c in command:
-            if not isinstance(c, _REAL_SCALARS) or type(c) is bool:
-                return None
-        try:
-            return float(command[0]), float(command[1]), float(command[2])
-        except (OverflowError, TypeError, ValueError):
-            return None
-    try:
-        array = np.asarray(command)
-        if array.dtype.kind not in _REAL_KINDS or array.shape != (3,):
-            return None
-        c0, c1, c2 = array.astype(np.float64).tolist()
-    except Exception:  # an object whose conversion raises is an invalid command
-        return None
-    return c0, c1, c2
 
 
 class LinearVelocityMapping:
@@ -308,7 +97,7 @@ class LinearVelocityMapping:
         self.orientation = orientation
         self.orientation_gain = float(orientation_gain)
         self.max_angular_speed = float(max_angular_speed)
-        self._conditioner = _CommandConditioner(max_speed, deadzone, timeout, stop_time, clock_tolerance)
+        self._conditioner = CommandConditioner(max_speed, deadzone, timeout, stop_time, clock_tolerance)
         self.reference_rotation: np.ndarray | None = None
         if reference_rotation is not None:
             self.set_reference_rotation(reference_rotation)
@@ -455,7 +244,7 @@ class LinearVelocityMapping:
         previous = self._tracked_previous
         elapsed = now - self._tracked_time
         if previous is not None and 0.0 < elapsed <= _FEEDFORWARD_MAX_GAP:
-            fx, fy, fz = _relative_log(entries, previous)
+            fx, fy, fz = relative_log(entries, previous)
             inv = 1.0 / elapsed
             fx, fy, fz = fx * inv, fy * inv, fz * inv
         if self.orientation_feedforward:
@@ -487,7 +276,7 @@ class LinearVelocityMapping:
         fz: float = 0.0,
     ) -> None:
         """f + gain * log3(R_ref R^T), norm-limited, into angular_out (3,); zero if not finite."""
-        ex, ey, ez = _relative_log(reference_entries, rotation_entries)
+        ex, ey, ez = relative_log(reference_entries, rotation_entries)
         k = self.orientation_gain
         wx, wy, wz = fx + k * ex, fy + k * ey, fz + k * ez
         norm = math.sqrt(wx * wx + wy * wy + wz * wz)
@@ -520,7 +309,7 @@ class AngularVelocityMapping:
         if frame not in ("world", "tool"):
             raise InvalidParameterError(f"frame must be 'world' or 'tool', got {frame!r}")
         self.frame = frame
-        self._conditioner = _CommandConditioner(max_speed, deadzone, timeout, stop_time, clock_tolerance)
+        self._conditioner = CommandConditioner(max_speed, deadzone, timeout, stop_time, clock_tolerance)
 
     @property
     def max_speed(self) -> float:

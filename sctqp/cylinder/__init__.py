@@ -1,5 +1,10 @@
-"""Generalized cylinders: rotation-minimising section frames, elliptic sections, point location."""
+"""Generalized cylinders: rotation-minimising section frames, elliptic sections, point location.
 
+``locate_into`` is the compiled point location (numba) for other packages' kernels (the control rows call it
+inside their own kernels); it writes a locate buffer laid out in :mod:`sctqp.cylinder.section_query`.
+"""
+
+from sctqp.cylinder._locate import locate_into
 from sctqp.cylinder.frames import (
     arc_length_phases,
     chord_tangents,
@@ -19,6 +24,7 @@ __all__ = [
     "chi_from_confidence",
     "chord_tangents",
     "estimate_tangents",
+    "locate_into",
     "query_from_buffer",
     "rotation_minimising_frames",
     "unit_tangents",

@@ -44,7 +44,7 @@ dropped where du/dt <= 0 or the phase would move more than ``max_phase_jump`` pe
 no linearisation is reliable there), and outside the span. ``wall_margin`` pulls the wall in to level
 1 - wall_margin. Inactive rows are padded (G = 0, r = PAD_UPPER), so the row count is fixed.
 
-The numba kernels are in :mod:`sctqp.control.constraints._row_kernels`.
+The numba kernels are in :mod:`sctqp.control.constraints._row_kernels` (and the modules it names).
 """
 
 from __future__ import annotations
