@@ -1,12 +1,17 @@
-"""Numeric helpers of the cylinder's constructors: input arrays, section chords, SPD inverses."""
+"""Numeric helpers of the cylinder's constructors: input arrays, section chords, SPD inverses, and the
+steps of `GeneralizedCylinder.from_trajectory` / `from_kmp` / `from_demonstrations` (checks, tangents,
+whitenings, the KMP's sections, the demonstrations' moments)."""
 
 from __future__ import annotations
+
+import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from sctqp.cylinder.frames import chord_tangents
-from sctqp.errors import InvalidParameterError
+from sctqp.cylinder.frames import arc_length_phases, chord_tangents, estimate_tangents, unit_tangents
+from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
 
 #: from_kmp's default chord baseline, in units of the local in-plane section size chi sqrt(tr C - t^T C t)
 #: (measured trade-off: docs/design.md, "Regular tubes").
@@ -83,3 +88,140 @@ def symmetric_pd_inverse(cov: np.ndarray) -> np.ndarray:
     inv[:, 2, 2] = minor2
     inv /= det[:, None, None]
     return inv
+
+
+def check_trajectory(
+    phases: ArrayLike, means: ArrayLike, covariances: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """from_trajectory's arrays, checked: phases (M,) strictly increasing with M >= 2, means (M, 3) m,
+    covariances (M, 3, 3) m^2, all finite float64 (symmetry and definiteness: `symmetric_pd_inverse`)."""
+    s = as_float_array("phases", phases, "(M,)")
+    mu = as_float_array("means", means, "(M, 3)")
+    cov = as_float_array("covariances", covariances, "(M, 3, 3)")
+    if s.ndim != 1 or s.shape[0] < 2:
+        raise InvalidParameterError(f"phases must have shape (M,) with M >= 2, got shape {s.shape}")
+    m = s.shape[0]
+    if mu.shape != (m, 3):
+        raise InvalidParameterError(f"means must have shape ({m}, 3) to match phases, got {mu.shape}")
+    if cov.shape != (m, 3, 3):
+        raise InvalidParameterError(
+            f"covariances must have shape ({m}, 3, 3) to match phases, got {cov.shape}"
+        )
+    for name, array in (("phases", s), ("means", mu), ("covariances", cov)):
+        if not np.isfinite(array).all():
+            raise InvalidParameterError(f"{name} must be finite; found NaN or inf")
+    steps = np.diff(s)
+    if not (steps > 0.0).all():
+        bad = int(np.flatnonzero(steps <= 0.0)[0])
+        raise InvalidParameterError(
+            f"phases must be strictly increasing; phases[{bad + 1}] = {s[bad + 1]!r} "
+            f"<= phases[{bad}] = {s[bad]!r}"
+        )
+    return s, mu, cov
+
+
+def section_tangents(
+    s: np.ndarray, mu: np.ndarray, tangents: ArrayLike | None, tangent_baseline: float | None
+) -> np.ndarray:
+    """(M, 3) unit tangents of from_trajectory: chords over `tangent_baseline` (m), else the directions of
+    `tangents` (M, 3), else finite differences of the means mu (M, 3) over the phases s (M,)."""
+    m = s.shape[0]
+    if tangent_baseline is not None:
+        if tangents is not None:
+            raise InvalidParameterError("give either tangents or tangent_baseline, not both")
+        if not (
+            isinstance(tangent_baseline, (int, float))
+            and math.isfinite(tangent_baseline)
+            and tangent_baseline > 0.0
+        ):
+            raise InvalidParameterError(
+                f"tangent_baseline must be a finite length > 0 (m), got {tangent_baseline!r}"
+            )
+        derivative = chord_tangents(mu, float(tangent_baseline))
+    elif tangents is None:
+        derivative = estimate_tangents(s, mu)
+    else:
+        derivative = as_float_array("tangents", tangents, "(M, 3)")
+        if derivative.shape != (m, 3):
+            raise InvalidParameterError(
+                f"tangents must have shape ({m}, 3) to match phases, got {derivative.shape}"
+            )
+        if not np.isfinite(derivative).all():
+            raise InvalidParameterError("tangents must be finite; found NaN or inf")
+    return unit_tangents(derivative)
+
+
+def section_whitenings(cov: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """(M, 2, 2) upper-triangular whitenings W with W^T W = B^T C^-1 B of the covariances cov (M, 3, 3) m^2
+    in the section bases B = [e1 e2] (e1, e2 (M, 3) each)."""
+    m = cov.shape[0]
+    precision = symmetric_pd_inverse(cov)  # (M, 3, 3) C^-1, validates symmetry and definiteness
+    # P = B^T C^-1 B (the inverse section shape), entries p11, p12, p22
+    pe1 = np.einsum("nij,nj->ni", precision, e1)
+    p11 = np.einsum("ni,ni->n", e1, pe1)
+    p12 = np.einsum("ni,ni->n", e2, pe1)
+    p22 = np.einsum("ni,nij,nj->n", e2, precision, e2)
+    # W = L^T with P = L L^T (2x2 Cholesky), so W^T W = P = S^-1
+    w11 = np.sqrt(p11)
+    w12 = p12 / w11
+    w22 = np.sqrt(p22 - w12 * w12)
+    whitening = np.zeros((m, 2, 2))
+    whitening[:, 0, 0] = w11
+    whitening[:, 0, 1] = w12
+    whitening[:, 1, 1] = w22
+    return whitening
+
+
+def kmp_sections(
+    kmp: Any,
+    grid: np.ndarray,
+    grid_mean: np.ndarray,
+    grid_covariance: np.ndarray,
+    sampling: str,
+    chi_value: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """from_kmp's section phases (n,), means (n, 3) m and covariances (n, 3, 3) m^2 from the KMP's
+    prediction on the uniform grid (n,) of phases: the grid itself (`sampling="phase"`) or sections uniform
+    in axial arc length."""
+    n = grid.shape[0]
+    if sampling == "phase":
+        phases, mean, covariance = grid, grid_mean, grid_covariance
+    else:
+        # axial arc length: progress along the smoothed tangent (sideways wiggles do not count)
+        grid_axis = section_chords(grid_mean, grid_covariance, chi_value)
+        phases = arc_length_phases(grid, grid_mean, n, tangents=grid_axis)
+        # the mean alone (a KMP caches the grid's covariance; predicting it here would evict that)
+        predict_mean = getattr(kmp, "predict_mean", None)
+        mean = predict_mean(phases) if predict_mean is not None else kmp.predict(phases)[0]
+        index = np.minimum((phases * (n - 1)).astype(np.intp), n - 2)
+        weight = (phases - grid[index]) * (n - 1)
+        covariance = grid_covariance[index]
+        covariance *= (1.0 - weight)[:, None, None]
+        covariance += weight[:, None, None] * grid_covariance[index + 1]
+    return phases, mean, covariance
+
+
+def demonstration_moments(
+    demos: Any, n: int, variance_floor: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """from_demonstrations' phases (n,), mean positions (n, 3) m and sample covariances (n, 3, 3) m^2 (ddof
+    = 1, plus variance_floor * I) of `demos.resample(n)`."""
+    if hasattr(demos, "require_spread"):
+        demos.require_spread(2)
+    phases, positions = demos.resample(n)
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[1:] != (n, 3):
+        raise InvalidDemonstrationError(
+            f"demos.resample({n}) must return positions of shape (n_demos, {n}, 3), got {positions.shape}"
+        )
+    n_demos = positions.shape[0]
+    if n_demos < 2:
+        raise InvalidDemonstrationError(
+            f"a cylinder from raw demonstrations needs at least 2 demonstrations to estimate a spread, "
+            f"got {n_demos}"
+        )
+    mean = positions.mean(axis=0)
+    offsets = positions - mean
+    covariance = np.einsum("dni,dnj->nij", offsets, offsets) / (n_demos - 1)
+    covariance[:, [0, 1, 2], [0, 1, 2]] += variance_floor
+    return phases, mean, covariance

@@ -40,25 +40,18 @@ from numpy.typing import ArrayLike
 from sctqp.cylinder._construction import (
     as_float_array,
     check_sections,
+    check_trajectory,
+    demonstration_moments,
+    kmp_sections,
     section_chords,
-    symmetric_pd_inverse,
+    section_tangents,
+    section_whitenings,
 )
 from sctqp.cylinder._locate import levels_into, locate_into
 from sctqp.cylinder._mesh import section_rings, tube_faces, wall_point
-from sctqp.cylinder.frames import (
-    arc_length_phases,
-    chord_tangents,
-    estimate_tangents,
-    rotation_minimising_frames,
-    unit_tangents,
-)
-from sctqp.cylinder.section_query import (
-    LOCATE_SIZE,
-    Region,
-    SectionQuery,
-    query_from_buffer,
-)
-from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
+from sctqp.cylinder.frames import rotation_minimising_frames
+from sctqp.cylinder.section_query import LOCATE_SIZE, Region, SectionQuery, query_from_buffer
+from sctqp.errors import InvalidParameterError
 
 __all__ = ["GeneralizedCylinder", "Region", "SectionQuery", "chi_from_confidence"]
 
@@ -194,74 +187,16 @@ class GeneralizedCylinder:
             InvalidParameterError: on wrong shapes, non-finite values, non-increasing phases,
                 non-symmetric or non-positive-definite covariances, or a directrix that does not move.
         """
-        s = as_float_array("phases", phases, "(M,)")
-        mu = as_float_array("means", means, "(M, 3)")
-        cov = as_float_array("covariances", covariances, "(M, 3, 3)")
-        if s.ndim != 1 or s.shape[0] < 2:
-            raise InvalidParameterError(f"phases must have shape (M,) with M >= 2, got shape {s.shape}")
-        m = s.shape[0]
-        if mu.shape != (m, 3):
-            raise InvalidParameterError(f"means must have shape ({m}, 3) to match phases, got {mu.shape}")
-        if cov.shape != (m, 3, 3):
-            raise InvalidParameterError(
-                f"covariances must have shape ({m}, 3, 3) to match phases, got {cov.shape}"
-            )
-        for name, array in (("phases", s), ("means", mu), ("covariances", cov)):
-            if not np.isfinite(array).all():
-                raise InvalidParameterError(f"{name} must be finite; found NaN or inf")
-        steps = np.diff(s)
-        if not (steps > 0.0).all():
-            bad = int(np.flatnonzero(steps <= 0.0)[0])
-            raise InvalidParameterError(
-                f"phases must be strictly increasing; phases[{bad + 1}] = {s[bad + 1]!r} "
-                f"<= phases[{bad}] = {s[bad]!r}"
-            )
+        s, mu, cov = check_trajectory(phases, means, covariances)
         if chi is None:
             chi_value = chi_from_confidence(confidence)
         else:
             if not (isinstance(chi, (int, float)) and math.isfinite(chi) and chi > 0.0):
                 raise InvalidParameterError(f"chi must be a finite number > 0, got {chi!r}")
             chi_value = float(chi)
-
-        if tangent_baseline is not None:
-            if tangents is not None:
-                raise InvalidParameterError("give either tangents or tangent_baseline, not both")
-            if not (
-                isinstance(tangent_baseline, (int, float))
-                and math.isfinite(tangent_baseline)
-                and tangent_baseline > 0.0
-            ):
-                raise InvalidParameterError(
-                    f"tangent_baseline must be a finite length > 0 (m), got {tangent_baseline!r}"
-                )
-            derivative = chord_tangents(mu, float(tangent_baseline))
-        elif tangents is None:
-            derivative = estimate_tangents(s, mu)
-        else:
-            derivative = as_float_array("tangents", tangents, "(M, 3)")
-            if derivative.shape != (m, 3):
-                raise InvalidParameterError(
-                    f"tangents must have shape ({m}, 3) to match phases, got {derivative.shape}"
-                )
-            if not np.isfinite(derivative).all():
-                raise InvalidParameterError("tangents must be finite; found NaN or inf")
-        unit_t = unit_tangents(derivative)
+        unit_t = section_tangents(s, mu, tangents, tangent_baseline)
         e1, e2 = rotation_minimising_frames(mu, unit_t)
-
-        precision = symmetric_pd_inverse(cov)  # (M, 3, 3) C^-1, validates symmetry and definiteness
-        # P = B^T C^-1 B (the inverse section shape), entries p11, p12, p22
-        pe1 = np.einsum("nij,nj->ni", precision, e1)
-        p11 = np.einsum("ni,ni->n", e1, pe1)
-        p12 = np.einsum("ni,ni->n", e2, pe1)
-        p22 = np.einsum("ni,nij,nj->n", e2, precision, e2)
-        # W = L^T with P = L L^T (2x2 Cholesky), so W^T W = P = S^-1
-        w11 = np.sqrt(p11)
-        w12 = p12 / w11
-        w22 = np.sqrt(p22 - w12 * w12)
-        whitening = np.zeros((m, 2, 2))
-        whitening[:, 0, 0] = w11
-        whitening[:, 0, 1] = w12
-        whitening[:, 1, 1] = w22
+        whitening = section_whitenings(cov, e1, e2)  # validates symmetry and definiteness
         bases = np.stack([e1, e2], axis=2)
         return cls(s.copy(), mu.copy(), unit_t, bases, whitening, chi_value)
 
@@ -304,20 +239,7 @@ class GeneralizedCylinder:
         if chi is not None and not (isinstance(chi, (int, float)) and math.isfinite(chi) and chi > 0.0):
             raise InvalidParameterError(f"chi must be a finite number > 0, got {chi!r}")
         chi_value = chi_from_confidence(confidence) if chi is None else float(chi)
-        if sampling == "phase":
-            phases, mean, covariance = grid, grid_mean, grid_covariance
-        else:
-            # axial arc length: progress along the smoothed tangent (sideways wiggles do not count)
-            grid_axis = section_chords(grid_mean, grid_covariance, chi_value)
-            phases = arc_length_phases(grid, grid_mean, n, tangents=grid_axis)
-            # the mean alone (a KMP caches the grid's covariance; predicting it here would evict that)
-            predict_mean = getattr(kmp, "predict_mean", None)
-            mean = predict_mean(phases) if predict_mean is not None else kmp.predict(phases)[0]
-            index = np.minimum((phases * (n - 1)).astype(np.intp), n - 2)
-            weight = (phases - grid[index]) * (n - 1)
-            covariance = grid_covariance[index]
-            covariance *= (1.0 - weight)[:, None, None]
-            covariance += weight[:, None, None] * grid_covariance[index + 1]
+        phases, mean, covariance = kmp_sections(kmp, grid, grid_mean, grid_covariance, sampling, chi_value)
         if tangent_baseline is None:
             return cls.from_trajectory(
                 phases,
@@ -368,24 +290,7 @@ class GeneralizedCylinder:
             )
         if variance_floor < 0.0:
             raise InvalidParameterError(f"variance_floor must be >= 0 m^2, got {variance_floor!r}")
-        if hasattr(demos, "require_spread"):
-            demos.require_spread(2)
-        phases, positions = demos.resample(n)
-        positions = np.asarray(positions, dtype=np.float64)
-        if positions.ndim != 3 or positions.shape[1:] != (n, 3):
-            raise InvalidDemonstrationError(
-                f"demos.resample({n}) must return positions of shape (n_demos, {n}, 3), got {positions.shape}"
-            )
-        n_demos = positions.shape[0]
-        if n_demos < 2:
-            raise InvalidDemonstrationError(
-                f"a cylinder from raw demonstrations needs at least 2 demonstrations to estimate a spread, "
-                f"got {n_demos}"
-            )
-        mean = positions.mean(axis=0)
-        offsets = positions - mean
-        covariance = np.einsum("dni,dnj->nij", offsets, offsets) / (n_demos - 1)
-        covariance[:, [0, 1, 2], [0, 1, 2]] += variance_floor
+        phases, mean, covariance = demonstration_moments(demos, n, variance_floor)
         return cls.from_trajectory(
             phases, mean, covariance, confidence=confidence, chi=chi, tangent_baseline=tangent_baseline
         )
