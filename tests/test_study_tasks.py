@@ -15,16 +15,18 @@ from sctqp.robot.ik import solve_position_ik
 from sctqp.sim.loop import ClosedLoop
 from sctqp.sim.scene import MujocoArm
 from sctqp.skills import Skill
-from sctqp.study.trial import (
-    DEADLOCK_TIME,
-    _device_command,
+from sctqp.study.trial import DEADLOCK_TIME, run_trial, study_config
+from sctqp.tasks.pick import (
+    BOTTLE_NOMINAL_BASE,
+    GRASP_OFFSET,
+    PREGRASP_OFFSET,
+    STATE_TIMEOUT,
     load_pick_demonstrations,
     pick_skills,
-    run_trial,
-    study_config,
+    sample_task,
 )
-from sctqp.tasks.pick import BOTTLE_NOMINAL_BASE, GRASP_OFFSET, PREGRASP_OFFSET, STATE_TIMEOUT, sample_task
 from sctqp.templates import anchor_skill
+from sctqp.trials.trial import device_command
 from sctqp.trials.view import PersonView, UserOutput
 
 
@@ -176,10 +178,10 @@ def test_back_button_steps_back_a_state_and_the_trial_still_succeeds() -> None:
 
 
 def test_two_axis_joystick_maps_by_mode_and_counts_switches() -> None:
-    assert _device_command([0.3, -0.5, 0.0], "xy").tolist() == [0.3, -0.5, 0.0]
-    assert _device_command([0.3, -0.5, 0.0], "z").tolist() == [0.0, 0.0, -0.5]
-    assert _device_command([0.3, -0.5, 0.9], "xyz").tolist() == [0.3, -0.5, 0.9]
-    assert _device_command("up", "xy") == "up"  # not a command: the controller reports it invalid
+    assert device_command([0.3, -0.5, 0.0], "xy").tolist() == [0.3, -0.5, 0.0]
+    assert device_command([0.3, -0.5, 0.0], "z").tolist() == [0.0, 0.0, -0.5]
+    assert device_command([0.3, -0.5, 0.9], "xyz").tolist() == [0.3, -0.5, 0.9]
+    assert device_command("up", "xy") == "up"  # not a command: the controller reports it invalid
     seen: list[PersonView] = []
 
     def user(view: PersonView) -> UserOutput:

@@ -20,6 +20,9 @@ from sctqp.cli._app import (
 )
 from sctqp.cli.skills import _check_source
 
+#: The conditions a person can drive live (the autonomous reference ignores its user).
+LIVE_CONDITIONS = ("C0", "C1", "C2", "C3")
+
 
 @app.command()
 def teleop(
@@ -39,6 +42,13 @@ def teleop(
     duration: Annotated[
         float | None, typer.Option(help="stop after this many seconds (default: until you quit)")
     ] = None,
+    condition: Annotated[
+        str,
+        typer.Option(
+            help="the study's condition: C1 (the template, your gripper key), C0 (no assistance), C2 (the "
+            "template grasps), C3 (C2 with correction by driving)"
+        ),
+    ] = "C1",
 ) -> None:
     """Drive the simulated arm live under shared control, from the keyboard or a gamepad.
 
@@ -55,13 +65,22 @@ def teleop(
         _bad("--rate", f"{rate:g} Hz is not allowed; give 100 to 2000 Hz")
     if duration is not None and not (math.isfinite(duration) and 0.0 < duration <= 86400.0):
         _bad("--duration", f"{duration:g} s is not allowed; give more than 0 and at most 86400 s")
+    if condition not in LIVE_CONDITIONS:
+        _bad("--condition", f"{condition!r} is not one of {', '.join(LIVE_CONDITIONS)}")
     if not source.is_file():
         _fail(f"{source}: no such file")
     try:
         from sctqp.teleop.session import run_teleop
     except ImportError as error:
         _fail(f"live teleoperation is not available in this installation ({error})")
-    code = run_teleop(source, input_device=input_device, control_rate=rate, view=live_view, duration=duration)
+    code = run_teleop(
+        source,
+        input_device=input_device,
+        control_rate=rate,
+        view=live_view,
+        duration=duration,
+        condition=condition,
+    )
     raise typer.Exit(code=int(code))
 
 

@@ -1,4 +1,4 @@
-"""``python -m sctqp.teleop [SOURCE] [--input keyboard|gamepad] [--duration S] [--no-view]``."""
+"""``python -m sctqp.teleop [SOURCE] [--input keyboard|gamepad] [--duration S] [--condition C]``."""
 
 from __future__ import annotations
 
@@ -31,6 +31,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--input", default="keyboard", help="keyboard (this terminal) or gamepad (evdev)")
     parser.add_argument("--duration", type=float, default=None, help="end after this many seconds")
+    parser.add_argument(
+        "--condition",
+        choices=("C0", "C1", "C2", "C3"),
+        default="C1",
+        help="the study's condition (default C1)",
+    )
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (divides 1000)")
     parser.add_argument("--no-view", action="store_true", help="do not serve the live meshcat view")
     args = parser.parse_args(argv)
@@ -42,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         control_rate=args.rate,
         view=not args.no_view,
         duration=args.duration,
+        condition=args.condition,
     )
 
 

@@ -301,6 +301,7 @@ def run_teleop(
     control_rate: float = 1000.0,
     view: bool = True,
     duration: float | None = None,
+    condition: str = "C1",
 ) -> int:
     """Drive the simulated arm live; returns the exit code (0 done, 1 simulation failure, 2 bad input or no
     device, 130 interrupted before the loop).
@@ -310,6 +311,7 @@ def run_teleop(
         input_device: "keyboard" (this terminal, raw mode) or "gamepad" (evdev; the terminal's keys still
             work when it is one). control_rate: Hz, a divisor of 1000. view: serve the live meshcat view
             (127.0.0.1 only). duration: s of wall time after which the session ends (None: until quit).
+        condition: the trial's condition (:class:`TeleopSession`).
     """
     if input_device not in INPUT_DEVICES:
         return _fail(f"--input must be one of {', '.join(INPUT_DEVICES)}, got {input_device!r}")
@@ -349,7 +351,7 @@ def run_teleop(
     try:
         print("sctqp teleop: learning the skills and loading the Panda (the first run compiles for ~5 s)...")
         try:
-            session = TeleopSession(load_source(Path(source)), control_rate=control_rate)
+            session = TeleopSession(load_source(Path(source)), control_rate=control_rate, condition=condition)
         except SctqpError as error:
             return _fail(str(error))
         live = None

@@ -94,14 +94,16 @@ class TrialMetrics:
         self.previous = position
 
     def record_effort(self, device: object, dt: float) -> None:
-        """|u| dt of a device command that reached the controller (clipped to the unit box, at most 1)."""
+        """|u| dt of a device command that reached the controller (clipped to the unit box, at most 1); a
+        non-finite or non-numeric command adds nothing."""
         if type(device) is np.ndarray and device.dtype == np.float64:  # the usual case, cheaper
             if np.isfinite(device).all():
                 clipped = np.minimum(np.maximum(device, -1.0), 1.0)
                 effort = math.sqrt(float(clipped.dot(clipped)))  # np.linalg.norm, bit for bit
                 self.effort += min(1.0, effort) * dt
-        elif device is not None and np.all(np.isfinite(device)):  # type: ignore[arg-type]
-            self.effort += min(1.0, float(np.linalg.norm(np.clip(device, -1.0, 1.0)))) * dt  # type: ignore[arg-type]
+        elif isinstance(device, np.ndarray) and device.dtype.kind in "iuf" and np.all(np.isfinite(device)):
+            self.effort += min(1.0, float(np.linalg.norm(np.clip(device, -1.0, 1.0)))) * dt
+        # anything else is not a command (the controller reports it as invalid input): no effort
 
     def record_state(self, name: str, t: float) -> None:
         """The template entered state ``name`` at ``t`` s."""
