@@ -347,9 +347,10 @@ def _row_differences(base: list[dict[str, str]], new: list[dict[str, str]]) -> l
 
 
 def study_profile(repeats: int) -> dict[str, object]:
-    """Per-tick cost (us) of the study trial of docs/design.md "Throughput" (T1, C2, a moderate 3-axis user
-    seed 4, 20 s without stopping at success): mj_step, the controller step, the user, the rest of the trial's
-    loop; medians over ``repeats`` trials (after one warm-up), and the unwrapped real-time factor."""
+    """Per-tick cost (us) of the study trial of docs/decisions/0065-faster-trial-loop.md (T1, C2, a moderate
+    3-axis user seed 4, 20 s without stopping at success): mj_step, the controller step, the user, the rest of
+    the trial's loop; medians over ``repeats`` trials (after one warm-up), and the unwrapped real-time
+    factor."""
     import mujoco
     import numpy as np
 

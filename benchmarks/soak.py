@@ -56,7 +56,8 @@ GARBAGE_COMMANDS: tuple[Any, ...] = (
     np.array([np.inf, -np.inf, 0.0]),
     np.zeros(4),
     [1e300, -1e300, 0],
-)  # not [10**400, 0, 0]: ClosedLoop.run's command log raises OverflowError on it (see docs/design.md)
+)  # not [10**400, 0, 0]: ClosedLoop.run's command log raises OverflowError on it
+# (see docs/decisions/0043-correction-update-rate-and-invalid-commands.md)
 
 
 class GarbageUser:

@@ -12,8 +12,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "sctqp"
 ARCHITECTURE = ROOT / "docs" / "architecture.md"
-# a source file name, optionally with folders: "docs/design.md", "qp.py", "scene.xml" (data names such as
-# "trials.csv" are usually outputs a command writes, not files of the repository)
+DECISIONS = ROOT / "docs" / "decisions"
+# a source file name, optionally with folders: "docs/architecture.md", "qp.py", "scene.xml" (data names
+# such as "trials.csv" are usually outputs a command writes, not files of the repository)
 FILE_REFERENCE = re.compile(r"(?<![\w./-])((?:[\w-]+/)*[\w-]+\.(?:md|py|xml|toml))(?![\w/])")
 
 
@@ -65,6 +66,7 @@ NAMES = {path.rsplit("/", 1)[-1] for path in PATHS}
 
 def _documents() -> list[Path]:
     sources = list(PACKAGE.rglob("*.py")) + list((ROOT / "docs").glob("*.md"))
+    sources += list(DECISIONS.glob("*.md"))
     sources += [ROOT / "README.md", ROOT / "BENCHMARKS.md"]
     return [path for path in sources if path.exists()]
 
@@ -83,3 +85,50 @@ def test_no_reference_to_a_missing_file(document: Path) -> None:
             continue  # placeholders in usage examples
         missing.append(reference)
     assert not missing, f"{document.relative_to(ROOT)} refers to files not in the repository: {missing}"
+
+
+# a decision record, named with or without its folder: "docs/decisions/0018-tick-qp-settings.md" or
+# "0018-tick-qp-settings.md"
+DECISION_REFERENCE = re.compile(r"(?<![\w-])(\d{4}-[a-z0-9]+(?:-[a-z0-9]+)*\.md)\b")
+DECISION_FILE = re.compile(r"\d{4}-[a-z0-9]+(?:-[a-z0-9]+)*\.md")
+TEXT_SUFFIXES = {".py", ".md", ".toml", ".txt", ".cfg", ".yml", ".yaml"}
+
+
+def _decision_files() -> list[Path]:
+    return sorted(path for path in DECISIONS.glob("*.md") if path.name != "README.md")
+
+
+def _text_files() -> list[Path]:
+    files = []
+    for path in PATHS:
+        full = ROOT / path
+        if full.suffix in TEXT_SUFFIXES and full.is_file():
+            files.append(full)
+    return sorted(files)
+
+
+def test_every_named_decision_exists() -> None:
+    existing = {path.name for path in _decision_files()}
+    missing = sorted(
+        f"{path.relative_to(ROOT)}: {name}"
+        for path in _text_files()
+        for name in set(DECISION_REFERENCE.findall(path.read_text(encoding="utf-8", errors="replace")))
+        if name not in existing
+    )
+    assert not missing, f"decision records named but not in docs/decisions/: {missing}"
+
+
+def test_the_decision_index_lists_every_decision() -> None:
+    index = (DECISIONS / "README.md").read_text(encoding="utf-8")
+    files = _decision_files()
+    assert files, "docs/decisions/ holds no decision record"
+    unlisted = [path.name for path in files if f"]({path.name})" not in index]
+    assert not unlisted, f"docs/decisions/README.md does not list: {unlisted}"
+
+
+@pytest.mark.parametrize("record", _decision_files(), ids=lambda p: p.name)
+def test_a_decision_record_has_its_number_title_and_date(record: Path) -> None:
+    assert DECISION_FILE.fullmatch(record.name), f"{record.name}: not NNNN-short-slug.md"
+    lines = record.read_text(encoding="utf-8").splitlines()
+    assert lines[0].startswith(f"# {record.name[:4]}. "), f"{record.name}: the title must read '# NNNN. ...'"
+    assert any(re.match(r"Date: \d{4}-\d{2}-\d{2}\b", line) for line in lines[:5]), f"{record.name}: no date"

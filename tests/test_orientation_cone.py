@@ -2,8 +2,8 @@
 users (pinocchio kinematic loop and MuJoCo Panda, 100 Hz and 1 kHz), degenerate inputs.
 
 Stated bounds on the angle beyond the cone (the issue asks for at most 1 degree): KINEMATIC_CONE_TOLERANCE
-(0.01 degree) in the kinematic loops, MUJOCO_CONE_TOLERANCE (0.1 degree) in MuJoCo; docs/design.md
-"Orientation cone" has the figures.
+(0.01 degree) in the kinematic loops, MUJOCO_CONE_TOLERANCE (0.1 degree) in MuJoCo;
+docs/decisions/0092-orientation-cone-row.md has the figures.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """A study trial gives the same result bit for bit: twice in one process, and in a fresh process.
 
-The cause of the run-to-run differences found before (docs/design.md, "Throughput"): proxsuite's AVX-2/512
-builds answer the same problem with the same warm start 1e-16 apart depending on where their buffers lie in
-memory, and the arm's contacts with the bottle amplify that to percent-level metric differences.
+The cause of the run-to-run differences found before (docs/decisions/0064-reproducible-trials.md): proxsuite's
+AVX-2/512 builds answer the same problem with the same warm start 1e-16 apart depending on where their buffers
+lie in memory, and the arm's contacts with the bottle amplify that to percent-level metric differences.
 sctqp.control.qp loads proxsuite's portable build instead.
 """
 

@@ -9,12 +9,14 @@ are views into one flat buffer, so the caller writes them in place and one sum c
 The solver: eps_abs = 1e-8, capped iterations, warm start from the previous result, inputs checked finite
 before solving (proxsuite silently ignores a NaN bound), and the answer accepted only if the status is
 PROXQP_SOLVED, it is finite and the constraints hold within ``feasibility_tolerance``; otherwise ``solve``
-reports failure and the caller falls back to a safe stop (why these settings: docs/design.md, "Tick QP").
+reports failure and the caller falls back to a safe stop (why these settings:
+docs/decisions/0018-tick-qp-settings.md).
 
 Recovery: a solve that is not accepted poisons proxsuite's warm start (its iterate may diverge), so the next
 solve starts cold (no initial guess) and warm starting resumes after an accepted solve; with
 ``QPSettings.cold_retry`` a failed warm solve is retried cold within the same call. :meth:`TickQP.reset`
-makes the next solve cold (docs/design.md, "Tick faults").
+makes the next solve cold (docs/decisions/0019-cold-solve-and-retry-after-failure.md,
+0020-fresh-solver-after-failure.md).
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ from sctqp.errors import InvalidParameterError
 def _import_proxsuite() -> types.ModuleType:
     """proxsuite, with its portable build (no AVX kernels) unless SCTQP_PROXSUITE_SIMD=1: the AVX-2/512
     builds' answers depend on where their buffers lie in memory (1e-16 apart, so a trial is not repeatable;
-    docs/design.md, "Throughput"). If proxsuite was imported before, its loaded build is used."""
+    docs/decisions/0064-reproducible-trials.md). If proxsuite was imported before, its loaded build is
+    used."""
     if "proxsuite" in sys.modules or os.environ.get("SCTQP_PROXSUITE_SIMD") == "1":
         import proxsuite
 
@@ -126,7 +129,7 @@ class QPSettings:
     duality_gap_tolerance (absolute, on the objective; None disables the check), feasibility_tolerance
     (accepted constraint violation of the answer, in the rows' units), cold_retry (a warm-started solve that
     is not accepted is retried once without initial guess in the same call). The duality-gap check keeps
-    answers at the optimum (docs/design.md, "Tick QP").
+    answers at the optimum (docs/decisions/0018-tick-qp-settings.md).
     """
 
     eps_abs: float = 1e-8

@@ -9,7 +9,7 @@ from sctqp.cylinder.frames import chord_tangents
 from sctqp.errors import InvalidParameterError
 
 #: from_kmp's default chord baseline, in units of the local in-plane section size chi sqrt(tr C - t^T C t)
-#: (measured trade-off: docs/design.md, "Regular tubes").
+#: (measured trade-off: docs/decisions/0015-regular-tubes.md).
 SECTION_BASELINE_FACTOR = 1.5
 
 

@@ -26,7 +26,7 @@ wiggles.
 Regular tubes (`from_kmp`, the construction a Skill uses): sections spaced uniformly in axial arc length of
 the mean (:func:`arc_length_phases`) and chord tangents over a baseline proportional to the section's in-plane
 size, so that no directrix feature shorter than the tube is wide can fold the planes (why and measurements:
-docs/design.md, "Regular tubes").
+docs/decisions/0015-regular-tubes.md).
 """
 
 from __future__ import annotations

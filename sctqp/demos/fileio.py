@@ -4,7 +4,8 @@ Every limit is checked before the bytes it guards are read: the file size from `
 uncompressed size from the zip directory, each array's shape and dtype from its ``.npy`` header, CSV line
 lengths and sample counts while streaming. A file that breaks a limit or cannot be parsed raises
 :class:`~sctqp.errors.InvalidFileError` whose one-line message starts with the path and names the problem.
-Design notes: docs/design.md.
+Design notes: docs/decisions/0028-two-file-error-classes.md, 0029-bounded-file-reading.md and
+0030-checked-savers.md.
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@
 - ``"arc_bump"``: the reference means are shifted, mu_n + b_c(s_n) G_c^-1 w_c, by a raised-cosine bump b_c
   in arc length of the mean (full width at half maximum ``width`` m) centred at s_hat_c, G_c the (D, D)
   response of that shift at s_hat_c (so m(s_hat_c) moves by exactly w_c); only the weights change
-  (``kernel_mask`` = 0), the covariance is untouched. Why: docs/design.md.
+  (``kernel_mask`` = 0), the covariance is untouched. Why:
+  docs/decisions/0044-two-correction-methods.md.
 """
 
 from __future__ import annotations

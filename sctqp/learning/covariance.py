@@ -3,7 +3,7 @@
 R(s) = k(s, s) I_D - k* (K + lambda_c Sigma)^-1 k*^T (kernel width l_c); with the calibrated scale it is
 divided by the leverage r0(s) = 1 - k (K_1 + lambda_c sigma0^2 I)^-1 k^T of a homoscedastic reference on the
 same phases, and c is a relative least-squares fit of C(s_n) to Sigma_n. Derivation, accuracy and cost:
-docs/design.md ("Covariance").
+docs/decisions/0004-calibrated-covariance-scale.md and 0006-covariance-interpolation-split.md.
 """
 
 from __future__ import annotations
@@ -215,7 +215,8 @@ class CovarianceOperator:
 
             R(s) = (1 - 2 alpha^T k + alpha^T K alpha) I + A^T N A - Z^T M^-1 Z,   Z = N A - e kron I_D,
 
-        which keeps the digits that I - |W k*^T|^2 would lose to cancellation (docs/design.md).
+        which keeps the digits that I - |W k*^T|^2 would lose to cancellation
+        (docs/decisions/0006-covariance-interpolation-split.md).
         """
         if self._blocks is None:
             self._blocks = self._build()

@@ -12,7 +12,9 @@ entry n * D + d is dimension d of point n, k* = [k(s*, s_1) ... k(s*, s_N)] kron
   (:mod:`sctqp.learning.via_points`, :mod:`sctqp.learning.system`).
 
 Why two kernel widths, the calibrated scale, the interior normalisation of the correction speed, and the
-measurements behind the defaults: docs/design.md.
+measurements behind the defaults: docs/decisions/0003-two-kernel-widths.md,
+0004-calibrated-covariance-scale.md, 0008-correction-gain-over-interior-phases.md and the other learning
+records of docs/decisions/README.md.
 """
 
 from __future__ import annotations

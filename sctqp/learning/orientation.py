@@ -10,7 +10,8 @@ The KMP covariance Sigma_v(s) (3, 3) lives in q_ref's tangent space; the cone us
 deviation in the mean's own end-effector frame, Sigma_b = J_r(m) Sigma_v J_r(m)^T (J_r the right Jacobian of
 SO(3), first order), projected onto the plane perpendicular to the tool axis a (a rotation about a does not
 move a): half-angle(s) = sqrt(chi2_2(confidence)) sqrt(lambda_max(P Sigma_b P^T)), clipped to
-[min_half_angle, max_half_angle]. Math and choices: docs/design.md (orientation learning).
+[min_half_angle, max_half_angle]. Math and choices:
+docs/decisions/0088-tangent-space-orientation-kmp.md to 0090-orientation-track-table.md.
 """
 
 from __future__ import annotations

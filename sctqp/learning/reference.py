@@ -11,7 +11,7 @@ spaced phases in [0, 1] (the second-moment form of Sigma(s) includes the spread 
 By default the components are phase windows (Calinon's time-based segmentation, kept fixed instead of being
 handed to EM) and their number is chosen by leave-one-demonstration-out predictive likelihood, so the
 covariance follows the demonstrations' spread (measurements and the comparison with EM + BIC:
-docs/design.md).
+docs/decisions/0012-phase-window-gmm.md).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from sctqp.learning._checks import integer, positive_number, real_array
 DEFAULT_REG_COVAR = 1e-6
 
 #: Standard deviation of the phase gate of a phase-windowed component, in units of the window width 1 / K
-#: (its effect: docs/design.md).
+#: (its effect: docs/decisions/0012-phase-window-gmm.md).
 PHASE_GATE_WIDTH = 0.5
 
 
@@ -337,7 +337,8 @@ def fit_gmm(
     ``init="phase"`` (default): K components local in phase (see :func:`_phase_windowed_gmm`), K by
     leave-one-demonstration-out predictive likelihood over 2 .. ``max_components`` (default 30, at most
     ``n_samples // 3``) when ``n_components`` is None; with fewer than 4 demonstrations K defaults to
-    min(10, cap). Deterministic (``rng`` unused; free EM is not run: docs/design.md).
+    min(10, cap). Deterministic (``rng`` unused; free EM is not run:
+    docs/decisions/0012-phase-window-gmm.md).
 
     ``init="kmeans"``: scikit-learn EM (k-means initialisation, seeded from ``rng``), K by BIC over
     1 .. ``max_components`` (default 10); its goal covariance comes out several times too wide.

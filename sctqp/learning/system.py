@@ -1,8 +1,8 @@
 """The kernel and the factored KMP system K + lambda Sigma, with its via-point updates.
 
 Notation (D output dimensions, N reference points): K = [k(s_i, s_j)] kron I_D, Sigma = blockdiag(Sigma_n);
-the factor's rows follow a row map ``rows`` (N, D): row ``rows[n, d]`` is dimension d of point n. See
-docs/design.md for the choice of kernel threshold and row orderings.
+the factor's rows follow a row map ``rows`` (N, D): row ``rows[n, d]`` is dimension d of point n. The
+choice of kernel threshold and row orderings: docs/decisions/0002-kernel-threshold-and-row-orderings.md.
 """
 
 from __future__ import annotations

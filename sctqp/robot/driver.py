@@ -1,4 +1,5 @@
-"""The driver seam: what the control tick needs from an arm, simulated or real (see docs/design.md).
+"""The driver seam: what the control tick needs from an arm, simulated or real (see
+docs/decisions/0080-driver-seam.md).
 
 An :class:`ArmDriver` reads joint positions with a timestamp and takes joint velocities; its
 :class:`VelocityWatchdog` stops the arm (velocity zero) at the ``watchdog_ticks``-th consecutive control

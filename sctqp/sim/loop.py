@@ -5,7 +5,8 @@ for a command, run one controller step, send the joint velocity to the arm for o
 the physics ``round(1 / (control_rate * timestep))`` times (``MujocoArm.drive``: one mj_step call). Every
 tick is logged into preallocated arrays. Any MuJoCo warning (NaN/Inf state, which MuJoCo resets silently,
 buffer overflows...) fails the run loudly: ``SimulationError`` (the counters are read every tick;
-``MujocoArm.check_warnings`` raises). Throughput figures: docs/design.md.
+``MujocoArm.check_warnings`` raises). Throughput figures:
+docs/decisions/0061-closed-loop-drive-kernel-and-lazy-observation.md.
 """
 
 from __future__ import annotations

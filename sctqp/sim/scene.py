@@ -57,7 +57,8 @@ class MujocoArm:
         """Load ``scene_path`` and map ``robot.joint_names`` to its joints and actuators.
 
         timestep: physics step in s replacing the scene's (None: keep the scene's, 1 ms for the bundled
-        Panda); a longer step is faster and less faithful (docs/design.md).
+        Panda); a longer step is faster and less faithful
+        (docs/decisions/0063-control-rate-options.md).
 
         Raises:
             ModelLoadError: the scene cannot be loaded, or lacks a joint, actuator, site or keyframe (the

@@ -1,6 +1,6 @@
 """C3's correction by driving: while the correction mode is on, the user's command still moves the arm and its
-part across the path bends the path at the arm (docs/design.md, "Study: a pick template that cannot
-deadlock")."""
+part across the path bends the path at the arm
+(docs/decisions/0070-correction-by-driving.md)."""
 
 from __future__ import annotations
 

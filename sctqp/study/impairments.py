@@ -10,7 +10,7 @@ Three kinds of filter (all seeded by an explicit ``numpy.random.Generator``):
 * :class:`ReactionDelay` on the whole output (axes and button presses).
 
 :data:`SEVERITY_TABLE` holds every severity's parameters; where each number comes from is in
-docs/design.md (most are stated assumptions, none was tuned to a study result).
+docs/decisions/0053-severity-table.md (most are stated assumptions, none was tuned to a study result).
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ class Severity:
 
 SEVERITIES = ("none", "mild", "moderate", "severe")
 
-#: The severity levels (sources and assumptions for each number: docs/design.md, "Severity table").
+#: The severity levels (sources and assumptions for each number: docs/decisions/0053-severity-table.md).
 SEVERITY_TABLE: dict[str, Severity] = {
     "none": Severity(0.0, 0.0, 0.0, 1.0, 0.0, (4.0, 8.0), 0.0, 0.0, (0.2, 0.5), 0.0, (0.3, 1.0), 0.0),
     "mild": Severity(

@@ -29,13 +29,13 @@ slack keeps the QP feasible when the joint limits prevent even that.
 Cap rows (:class:`CapRows`, same form): the end plane t(1) . p <= t(1) . m(1) - cap_margin, active once the
 phase is past ``end_cap_phase``, or the section is within ``cap_distance`` m of the end along the directrix,
 or the point is after the end; the start plane likewise. The distance gate keeps a cap from switching on and
-off where the directrix barely moves over its last phases (docs/design.md, "Cap gates").
+off where the directrix barely moves over its last phases (docs/decisions/0016-cap-gates-by-distance.md).
 
 Moving sections. With ``tangent_step`` set, the section rows get their tangential slope dz/dt, so they bound
-the level as a function of p (first order) instead of with the section held fixed (docs/design.md, "Moving
-sections"). ``SlopeMethod.ANALYTIC``: implicit differentiation of (p - m(s)) . t~(s) = 0 on the located
-segment [i, i + 1] (m, t~ and L linear in the interpolation weight u; dm, dt~, dL differences of the two
-sections' table rows):
+the level as a function of p (first order) instead of with the section held fixed
+(docs/decisions/0017-tangential-slope-for-moving-sections.md). ``SlopeMethod.ANALYTIC``: implicit
+differentiation of (p - m(s)) . t~(s) = 0 on the located segment [i, i + 1] (m, t~ and L linear in the
+interpolation weight u; dm, dt~, dL differences of the two sections' table rows):
 
     du/dt = |t~| / (|t~| (dm . t) - (p - m) . dt~),   dz/dt = (dL (p - m) - L dm) du/dt
 

@@ -10,7 +10,8 @@ in a face region, the direction from the closest edge or corner point otherwise)
 
 inactive (zero row, ``PAD_UPPER``) beyond ``activation_distance``. Inside the inflated box (d < 0, a start
 there) the row pushes out along the face of least penetration, softened by the shared slack so the QP stays
-feasible. Why a box and a damper: docs/design.md.
+feasible. Why a box and a damper:
+docs/decisions/0047-box-keep-out-rows.md.
 """
 
 from __future__ import annotations

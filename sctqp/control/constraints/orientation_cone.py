@@ -23,7 +23,7 @@ the shared slack with a recovery floor: the upper bound is at least -``recovery_
 return is never asked faster than that, and the slack keeps the QP feasible when the joint limits prevent
 it. z aligned with z_ref (|z x z_ref| < 1e-9, phi < theta): the row is off (zero row, ``PAD_UPPER``). z
 anti-parallel to z_ref: n is a unit vector perpendicular to z (any turn about it reduces phi). Why one
-row and these terms: docs/design.md, "Orientation cone".
+row and these terms: docs/decisions/0092-orientation-cone-row.md.
 """
 
 from __future__ import annotations
