@@ -30,7 +30,7 @@ from sctqp.errors import InvalidParameterError
 from sctqp.sim import arms
 from sctqp.sim.arms import ARM_NAMES, ArmSpec, arm_spec
 from sctqp.sim.scene import MujocoArm
-from sctqp.study import trial
+from sctqp.trials import world
 from sctqp.study.trial import run_trial
 from sctqp.study.users import make_user
 from sctqp.tasks.pick import (
@@ -87,7 +87,7 @@ def arm_box(monkeypatch) -> list[MujocoArm]:
         return arm
 
     monkeypatch.setattr(arms.ArmSpec, "make_arm", spy)
-    monkeypatch.setattr(trial, "_SCENES", threading.local())  # trials keep a scene per thread: start empty
+    monkeypatch.setattr(world, "_SCENES", threading.local())  # trials keep a scene per thread: start empty
     return built
 
 

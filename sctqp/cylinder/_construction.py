@@ -14,7 +14,7 @@ from sctqp.cylinder.frames import arc_length_phases, chord_tangents, estimate_ta
 from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
 
 #: from_kmp's default chord baseline, in units of the local in-plane section size chi sqrt(tr C - t^T C t)
-#: (measured trade-off: docs/design.md, "Regular tubes").
+#: (measured trade-off: docs/decisions/0015-regular-tubes.md).
 SECTION_BASELINE_FACTOR = 1.5
 
 

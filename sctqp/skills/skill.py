@@ -5,7 +5,7 @@ or a preview point placed ahead or behind it, :meth:`Skill.preview_position`); w
 commands deform the KMP mean ("arc_bump" by default, or the null-space term of eq. (2), "paper_eq2") instead
 of moving the arm; the covariance, and so the section shapes, are kept; the cylinder is regenerated from the
 deformed mean, and a step that would fold it is limited (:class:`CorrectionStep`). Ending the correction
-resumes execution on the adapted cylinder. Method comparison: docs/design.md.
+resumes execution on the adapted cylinder. Method comparison: docs/decisions/0044-two-correction-methods.md.
 
 Orientation (optional): an :class:`~sctqp.learning.orientation.OrientationKMP` learned from the same
 demonstrations' orientations, exposed to the tick as :attr:`Skill.orientation`, an
@@ -41,7 +41,8 @@ __all__ = [
     "Skill",
 ]
 
-#: The correction mode's default method (chosen from experiments/adaptation.py: docs/design.md).
+#: The correction mode's default method (chosen from experiments/adaptation.py:
+#: docs/decisions/0044-two-correction-methods.md).
 DEFAULT_CORRECTION_METHOD = "arc_bump"
 
 #: Smallest fold level (GeneralizedCylinder.fold_levels) a correction step may leave between neighbouring

@@ -38,7 +38,8 @@ __getattr__ = moved_attributes(
 
 def _single_threaded_blas(function: Callable[..., TrialResult]) -> Callable[..., TrialResult]:
     """``function`` run with one BLAS thread: the skills' learning and corrections round differently with
-    more threads (docs/design.md, "Throughput"), so a trial's result does not depend on the process's
+    more threads
+    (docs/decisions/0064-reproducible-trials.md), so a trial's result does not depend on the process's
     thread settings. threadpoolctl comes with scikit-learn."""
 
     @functools.wraps(function)

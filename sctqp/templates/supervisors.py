@@ -218,7 +218,8 @@ class CorrectionSupervisor:
     to ``place_rate`` phase/s; the next trigger starts the correction there. Without placement the
     correction starts at the end-effector's current phase. While it lasts, the user's command is integrated
     into the skill at ``update_rate`` Hz
-    (one deformation and cylinder regeneration takes most of a 1 ms tick: docs/design.md), the controller's
+    (one deformation and cylinder regeneration takes most of a 1 ms tick:
+    docs/decisions/0043-correction-update-rate-and-invalid-commands.md), the controller's
     cylinder is replaced by the deformed one, with the section's velocity fed forward so the wall does not
     sweep over the arm, and the controller is sent a zero command (the arm holds). Leaving it resumes
     execution on the adapted skill. A command that is not a finite (3,) real array (see

@@ -1,8 +1,8 @@
 """The correction mode inside a trial, two ways (one interface, :class:`Correction`):
 
 - :class:`DrivingCorrection` (condition C3): while the correction mode is on, the user's command still moves
-  the arm and its part across the path bends the path at the arm (docs/design.md, "Study: a pick template
-  that cannot deadlock");
+  the arm and its part across the path bends the path at the arm
+  (docs/decisions/0070-correction-by-driving.md);
 - :class:`PlacedCorrection` (the live session's keys): the user places a preview point on the skill, then the
   move keys deform the skill there while the arm holds (paper section 3.2), with a chosen width.
 
