@@ -28,7 +28,7 @@ from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet
 from sctqp.errors import InvalidParameterError, SctqpError
 from sctqp.learning import KMP
-from sctqp.learning._checks import integer, positive_number, real_number, unit_phase
+from sctqp.learning.checks import integer, positive_number, real_number, unit_phase
 from sctqp.learning.corrections import CORRECTION_METHODS, Corrections
 from sctqp.learning.kmp import DEFAULT_CORRECTION_WIDTH
 from sctqp.learning.orientation import OrientationKMP, OrientationTrack

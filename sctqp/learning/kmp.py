@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike
 
 from sctqp.demos import DemonstrationSet
 from sctqp.errors import CorrectionStateError, InvalidParameterError
-from sctqp.learning._checks import integer, positive_number, real_array, real_number, unit_phase
+from sctqp.learning.checks import integer, positive_number, real_array, real_number, unit_phase
 from sctqp.learning.corrections import (
     CORRECTION_METHODS,
     BumpProfile,

@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 from sctqp.demos import DemonstrationSet
 from sctqp.demos.orientation import OrientationDemonstrationSet, normalized_quaternions
 from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
-from sctqp.learning._checks import integer, positive_number, real_array
+from sctqp.learning.checks import integer, positive_number, real_array
 from sctqp.learning.kmp import KMP, MAX_SYSTEM_SIZE, _query_phases
 
 __all__ = [

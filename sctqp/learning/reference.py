@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 
 from sctqp.demos import DemonstrationSet
 from sctqp.errors import InvalidParameterError
-from sctqp.learning._checks import integer, positive_number, real_array
+from sctqp.learning.checks import integer, positive_number, real_array
 
 #: Added to the diagonal of every GMM covariance (phase^2 and m^2 alike; 1e-6 m^2 = (1 mm)^2).
 DEFAULT_REG_COVAR = 1e-6
