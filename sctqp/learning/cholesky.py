@@ -13,10 +13,13 @@ import scipy.linalg
 from sctqp.errors import InvalidParameterError
 
 
-def cholesky_lower(matrix: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor L (n, n) of a symmetric positive definite ``matrix`` (n, n), via cho_factor."""
+def cholesky_lower(matrix: np.ndarray, *, overwrite: bool = False) -> np.ndarray:
+    """Lower Cholesky factor L (n, n) of a symmetric positive definite ``matrix`` (n, n), via cho_factor.
+
+    ``overwrite``: ``matrix`` may be used as LAPACK's work array (no copy when it is column-major).
+    """
     try:
-        factor, _ = scipy.linalg.cho_factor(matrix, lower=True, check_finite=False)
+        factor, _ = scipy.linalg.cho_factor(matrix, lower=True, overwrite_a=overwrite, check_finite=False)
     except np.linalg.LinAlgError as exc:
         raise InvalidParameterError(
             f"matrix of size {matrix.shape[0]} is not positive definite ({exc}); check the covariances and "

@@ -3,16 +3,18 @@
 R(s) = k(s, s) I_D - k* (K + lambda_c Sigma)^-1 k*^T (kernel width l_c); with the calibrated scale it is
 divided by the leverage r0(s) = 1 - k (K_1 + lambda_c sigma0^2 I)^-1 k^T of a homoscedastic reference on the
 same phases, and c is a relative least-squares fit of C(s_n) to Sigma_n. Derivation, accuracy and cost:
-docs/design.md ("Covariance").
+docs/design.md ("Covariance"). A KMP builds its operator with :func:`build_covariance` on first use.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
+from sctqp.errors import InvalidParameterError
 from sctqp.learning.cholesky import inverse_lower
 from sctqp.learning.system import FactoredSystem, squared_exponential
 
@@ -277,3 +279,44 @@ class CovarianceOperator:
             leverage = bracket + self.leverage_noise * (a0 * a0 + a1 * a1) - leverage_gram
             out *= (self.scale / leverage)[:, None, None]
         return out
+
+
+def build_covariance(
+    phases: np.ndarray,
+    covariances: np.ndarray,
+    mean_system: FactoredSystem | None,
+    *,
+    length_scale: float,
+    regularization: float,
+    scale: float | None,
+) -> tuple[CovarianceOperator, np.ndarray]:
+    """A KMP's covariance operator on its points (phases (N,), covariances (N, D, D), factor order) and
+    C(s_n) (N, D, D) there.
+
+    ``mean_system``: the mean's factored system when it is also the covariance's (same l and lambda), else
+    None and K + lambda_c Sigma is factorised here (dimension-major). ``scale``: c, or None to calibrate
+    (:meth:`CovarianceOperator.fitted`). Raises InvalidParameterError when C(s_n) is not positive definite.
+    """
+    if mean_system is None:
+        system = FactoredSystem.build(
+            phases,
+            covariances,
+            length_scale=length_scale,
+            regularization=regularization,
+            dimension_major=True,
+        )
+    else:
+        system = mean_system
+    if scale is None:
+        operator, at_points = CovarianceOperator.fitted(phases, covariances, system)
+    else:
+        operator = CovarianceOperator(phases, covariances, system, scale=scale)
+        at_points = operator.evaluate(phases)
+    c = operator.scale
+    if not (math.isfinite(c) and c > 0.0 and np.all(np.linalg.eigvalsh(at_points)[:, 0] > 0.0)):
+        raise InvalidParameterError(
+            f"the KMP covariance is not positive definite at the reference phases (covariance_scale "
+            f"{c!r}): the reference covariances are too small for the kernel's conditioning; "
+            "increase them, the covariance_regularization or decrease the number of phases"
+        )
+    return operator, at_points

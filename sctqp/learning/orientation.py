@@ -26,7 +26,8 @@ from sctqp.demos import DemonstrationSet
 from sctqp.demos.orientation import OrientationDemonstrationSet, normalized_quaternions
 from sctqp.errors import InvalidDemonstrationError, InvalidParameterError
 from sctqp.learning.checks import integer, positive_number, real_array
-from sctqp.learning.kmp import KMP, MAX_SYSTEM_SIZE, _query_phases
+from sctqp.learning.kmp import KMP, MAX_SYSTEM_SIZE
+from sctqp.learning.kmp_parameters import query_phases
 
 __all__ = [
     "DEFAULT_MAX_HALF_ANGLE",
@@ -369,12 +370,12 @@ class OrientationKMP:
     def predict(self, phases: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Mean quaternions (Q, 4) (w, x, y, z, w >= 0) q_ref exp(m(s)) and the KMP covariance of the tangent
         vectors (Q, 3, 3) rad^2 (in q_ref's tangent space) at phases (Q,)."""
-        mean, covariance = self.kmp.predict(_query_phases(phases))
+        mean, covariance = self.kmp.predict(query_phases(phases))
         return self._quaternions_of(mean), covariance
 
     def predict_mean(self, phases: ArrayLike) -> np.ndarray:
         """Mean quaternions (Q, 4) (w, x, y, z, w >= 0) at phases (Q,)."""
-        return self._quaternions_of(self.kmp.predict_mean(_query_phases(phases)))
+        return self._quaternions_of(self.kmp.predict_mean(query_phases(phases)))
 
     def _quaternions_of(self, tangent: np.ndarray) -> np.ndarray:
         return _as_quaternions(self._reference_rotation * Rotation.from_rotvec(tangent))
@@ -382,7 +383,7 @@ class OrientationKMP:
     def body_covariance(self, phases: ArrayLike) -> np.ndarray:
         """(Q, 3, 3) rad^2: the covariance of the deviation delta in the mean's end-effector frame,
         q = q_mean exp(delta), J_r(m) Sigma_v J_r(m)^T (first order), at phases (Q,)."""
-        mean, covariance = self.kmp.predict(_query_phases(phases))
+        mean, covariance = self.kmp.predict(query_phases(phases))
         jac = right_jacobians(mean)
         out = jac @ covariance @ np.swapaxes(jac, 1, 2)
         return 0.5 * (out + np.swapaxes(out, 1, 2))

@@ -79,15 +79,21 @@ class FactoredSystem:
         n, d = covariances.shape[0], covariances.shape[1]
         rows = dimension_major_rows(n, d) if dimension_major else point_major_rows(n, d)
         k = squared_exponential(phases, phases, length_scale)
-        a = np.zeros((n, d, n, d))
-        for i in range(d):
-            a[:, i, :, i] = k
+        # A[rows[i, e], rows[j, f]] = k_ij [e == f] + regularization Sigma_i[e, f] [i == j], column-major
+        # (LAPACK factorises it in place), written through its row-major transpose At[c, r] = A[r, c]
+        matrix = np.zeros((n * d, n * d), order="F")
+        blocks = matrix.T.reshape((d, n, d, n) if dimension_major else (n, d, n, d))
         idx = np.arange(n)
-        a[idx, :, idx, :] += regularization * covariances
-        flat = rows.reshape(-1)
-        matrix = np.empty((n * d, n * d))
-        matrix[flat[:, None], flat[None, :]] = a.reshape(n * d, n * d)
-        return cls(cholesky_lower(matrix), rows, float(length_scale), float(regularization))
+        sigma_t = regularization * covariances.transpose(0, 2, 1)  # (N, D, D): [i, f, e]
+        if dimension_major:  # At[f n + j, e n + i]
+            for e in range(d):
+                blocks[e, :, e, :] = k.T
+            blocks[:, idx, :, idx] += sigma_t
+        else:  # At[j D + f, i D + e]
+            for e in range(d):
+                blocks[:, e, :, e] = k.T
+            blocks[idx, :, idx, :] += sigma_t
+        return cls(cholesky_lower(matrix, overwrite=True), rows, float(length_scale), float(regularization))
 
     @property
     def dim(self) -> int:

@@ -3,12 +3,15 @@
 The points are kept in the factors' order (appended points last); the returned :class:`ReferenceDistribution`
 is the sorted, validated view. ``"full"`` refactorises (O((ND)^3)); ``"incremental"`` updates the factors in
 O((ND)^2) (:class:`~sctqp.learning.system.FactoredSystem`). Arguments are validated by the caller
-(:meth:`sctqp.learning.KMP.add_via_point`); nothing is modified here, a new state is returned.
+(:meth:`sctqp.learning.KMP.add_via_point`); nothing is modified here, a new state is returned, with the
+covariance's update as a function that the KMP applies when its covariance is first needed.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -30,20 +33,21 @@ class PointSet:
 @dataclass(frozen=True)
 class ViaPointUpdate:
     """The KMP state after a via-point: points, sorted reference, the new point's index in the reference,
-    the factored mean system and the covariance operator (same scale as before)."""
+    the factored mean system, and ``covariance``: the update of the covariance operator (same scale as
+    before), a function of the operator before the via-point, applied when the covariance is needed."""
 
     points: PointSet
     reference: ReferenceDistribution
     index: int
     mean_system: FactoredSystem
-    covariance: CovarianceOperator
+    covariance: Callable[[CovarianceOperator], CovarianceOperator]
 
 
 def insert_via_point(
     points: PointSet,
     mean_system: FactoredSystem,
-    covariance: CovarianceOperator,
     *,
+    shared: bool,
     phase: float,
     mean: np.ndarray,
     cov: np.ndarray,
@@ -53,7 +57,8 @@ def insert_via_point(
 ) -> ViaPointUpdate:
     """Replace the point nearest to ``phase`` if it lies within ``tolerance`` (it moves to ``phase``: the
     point is removed and {phase, mean, cov} appended, so the mean meets the via-point where it is asked), else
-    append {phase, mean (D,), cov (D, D)} (at most ``max_size`` = N D in all)."""
+    append {phase, mean (D,), cov (D, D)} (at most ``max_size`` = N D in all). ``shared``: the covariance
+    uses the mean's system (same l and lambda)."""
     d = mean.shape[0]
     n = points.phases.shape[0]
     distance = np.abs(points.phases - phase)
@@ -83,76 +88,82 @@ def insert_via_point(
     )
     for a in (new_points.phases, new_points.means, new_points.covariances):
         a.flags.writeable = False
-    shared = covariance.system is mean_system
+    move = _Move(replace, nearest, np.delete(points.phases, nearest) if replace else points.phases, phase)
     if method == "full":
-        systems = _rebuilt_systems(new_points, mean_system, covariance, shared)
+        new_mean = FactoredSystem.build(
+            new_points.phases,
+            new_points.covariances,
+            length_scale=mean_system.length_scale,
+            regularization=mean_system.regularization,
+        )
     else:
-        systems = _updated_systems(points, mean_system, covariance, shared, replace, nearest, phase, cov)
-    new_mean, new_cov, leverage = systems
+        new_mean = move.applied(mean_system, cov)
     return ViaPointUpdate(
         points=new_points,
         reference=reference,
         index=int(inverse[index]),
         mean_system=new_mean,
-        covariance=covariance.updated(new_points.phases, new_points.covariances, new_cov, leverage),
+        covariance=partial(
+            _updated_covariance,
+            points=new_points,
+            mean_system=new_mean if shared else None,
+            full=method == "full",
+            move=move,
+            cov=cov,
+        ),
     )
 
 
-def _rebuilt_systems(
-    points: PointSet, mean_system: FactoredSystem, covariance: CovarianceOperator, shared: bool
-) -> tuple[FactoredSystem, FactoredSystem, FactoredSystem | None]:
-    """Mean, covariance and leverage systems factorised anew on ``points`` with the same parameters."""
-    new_mean = FactoredSystem.build(
-        points.phases,
-        points.covariances,
-        length_scale=mean_system.length_scale,
-        regularization=mean_system.regularization,
-    )
-    cov_system = covariance.system
-    new_cov = (
-        new_mean
-        if shared
-        else FactoredSystem.build(
-            points.phases,
-            points.covariances,
-            length_scale=cov_system.length_scale,
-            regularization=cov_system.regularization,
-            dimension_major=True,
-        )
-    )
-    leverage = None
-    if covariance.leverage is not None:
-        leverage = FactoredSystem.build(
-            points.phases,
-            np.full((points.phases.shape[0], 1, 1), covariance.leverage_variance()),
-            length_scale=cov_system.length_scale,
-            regularization=cov_system.regularization,
-        )
-    return new_mean, new_cov, leverage
+@dataclass(frozen=True)
+class _Move:
+    """An incremental via-point: point ``nearest`` removed if ``replace``, then one appended at ``phase``
+    after the ``remaining`` phases (N or N - 1,)."""
+
+    replace: bool
+    nearest: int
+    remaining: np.ndarray
+    phase: float
+
+    def applied(self, system: FactoredSystem, sigma: np.ndarray) -> FactoredSystem:
+        """``system`` with the replaced point's rows removed (rank-1 updates of the trailing factor) and a
+        border of D columns for the point at ``phase`` with covariance ``sigma`` (D, D)."""
+        base = system.without_point(self.nearest) if self.replace else system
+        return base.with_point_appended(self.remaining, self.phase, sigma)
 
 
-def _updated_systems(
-    points: PointSet,
-    mean_system: FactoredSystem,
+def _updated_covariance(
     covariance: CovarianceOperator,
-    shared: bool,
-    replace: bool,
-    nearest: int,
-    phase: float,
+    *,
+    points: PointSet,
+    mean_system: FactoredSystem | None,
+    full: bool,
+    move: _Move,
     cov: np.ndarray,
-) -> tuple[FactoredSystem, FactoredSystem, FactoredSystem | None]:
-    """Incremental update of the mean, covariance and leverage systems: the replaced point's rows removed
-    (rank-1 updates of the trailing factor) and a border of D columns for the point at ``phase``."""
-    remaining = np.delete(points.phases, nearest) if replace else points.phases
-
-    def moved(system: FactoredSystem, sigma: np.ndarray) -> FactoredSystem:
-        base = system.without_point(nearest) if replace else system
-        return base.with_point_appended(remaining, phase, sigma)
-
-    systems: list[FactoredSystem] = []
-    for system in (mean_system, covariance.system):
-        systems.append(systems[0] if shared and systems else moved(system, cov))
+) -> CovarianceOperator:
+    """The covariance operator on the new ``points``: its system (the new mean system when shared, else
+    refactorised or incrementally updated) and the leverage system, same c and sigma0."""
+    cov_system = covariance.system
     leverage = covariance.leverage
-    if leverage is not None:
-        leverage = moved(leverage, np.array([[covariance.leverage_variance()]]))
-    return systems[0], systems[1], leverage
+    variance = np.array([[covariance.leverage_variance()]])
+    if full:
+        new_cov = mean_system
+        if new_cov is None:
+            new_cov = FactoredSystem.build(
+                points.phases,
+                points.covariances,
+                length_scale=cov_system.length_scale,
+                regularization=cov_system.regularization,
+                dimension_major=True,
+            )
+        if leverage is not None:
+            leverage = FactoredSystem.build(
+                points.phases,
+                np.full((points.phases.shape[0], 1, 1), variance[0, 0]),
+                length_scale=cov_system.length_scale,
+                regularization=cov_system.regularization,
+            )
+    else:
+        new_cov = move.applied(cov_system, cov) if mean_system is None else mean_system
+        if leverage is not None:
+            leverage = move.applied(leverage, variance)
+    return covariance.updated(points.phases, points.covariances, new_cov, leverage)
