@@ -18,6 +18,7 @@ from pathlib import Path
 # single-threaded BLAS before numpy is imported: threading tiny matrices only adds noise here
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # the LC-NS-KMP peer's OpenMP, one thread as our BLAS
 
 import numpy as np
 
@@ -73,6 +74,44 @@ def bench_kmp(quick: bool) -> dict[str, object]:
             "via_full_over_correction": via_full["median_us"] / correction["median_us"],
         }
     return rows
+
+
+def bench_kmp_fit(quick: bool) -> dict[str, object]:
+    """KMP fit: ``KMP(ReferenceDistribution(...))`` + ``predict_mean`` on N phases, N = 100, 200, 500, and the
+    LC-NS-KMP peer on the same references when ``lc_ns_kmp`` imports; ``KMP.fit`` with its GMM/GMR at N = 200.
+    Against other source trees (subprocesses, alternating): benchmarks/kmp_fit.py."""
+    import kmp_fit
+
+    from sctqp.demos import make_approach_demonstrations
+    from sctqp.learning import KMP
+
+    sizes = (100, 200, 500)
+    data = kmp_fit.reference_data(sizes)
+    kinds = ["sctqp"] + (["lc_ns_kmp"] if kmp_fit.peer_available() else [])
+    samples: dict[str, dict[str, list[float]]] = {kind: {str(n): [] for n in sizes} for kind in kinds}
+    rounds = 2 if quick else 4
+    for index in range(rounds):  # alternating, so both see the same machine load
+        for kind in kinds if index % 2 == 0 else kinds[::-1]:
+            fit = kmp_fit.fit_and_mean("peer" if kind == "lc_ns_kmp" else "sctqp")
+            for n, run in kmp_fit.time_fits(fit, data, sizes, repeats=10 if quick else 20).items():
+                samples[kind][n].extend(run["samples_ms"])  # type: ignore[arg-type]
+    result: dict[str, object] = {}
+    for kind, runs in samples.items():
+        result[kind] = {f"N={n}": kmp_fit.summary(values) for n, values in runs.items()}
+    if "lc_ns_kmp" not in kinds:
+        result["lc_ns_kmp"] = "not installed (pip install lc-ns-kmp): no peer figures"
+    demos = make_approach_demonstrations(8, rng=np.random.default_rng(0))
+    phases = np.linspace(0.0, 1.0, 200)
+    fit_200 = measure(
+        lambda: KMP.fit(demos, n_phases=200, rng=np.random.default_rng(1)).predict_mean(phases),
+        repeats=5 if quick else 20,
+        warmup=1,
+    )
+    result["KMP.fit_with_gmr_N=200"] = {
+        "median_ms": fit_200["median_us"] / 1e3,
+        "p99_ms": fit_200["p99_us"] / 1e3,
+    }
+    return result
 
 
 def _via_point_cost(kmp: object, method: str, *, repeats: int) -> dict[str, float]:
@@ -307,6 +346,7 @@ def bench_closed_loop(quick: bool) -> dict[str, object]:
 
 BENCHMARKS = {
     "kmp": bench_kmp,
+    "kmp_fit": bench_kmp_fit,
     "cylinder": bench_cylinder,
     "controller": bench_controller,
     "closed_loop": bench_closed_loop,
