@@ -142,7 +142,8 @@ def main() -> None:
         np.savez(data_path, **reference_data(sizes))
         for index in range(args.rounds):
             for kind in kinds if index % 2 == 0 else kinds[::-1]:
-                command = [sys.executable, str(Path(__file__).resolve()), "--worker", kind, "--data", str(data_path), *common]
+                command = [sys.executable, str(Path(__file__).resolve()), "--worker", kind]
+                command += ["--data", str(data_path), *common]
                 out = subprocess.run(command, check=True, capture_output=True, text=True, cwd=tmp)
                 runs = json.loads(out.stdout.strip().splitlines()[-1])
                 for n, run in runs.items():

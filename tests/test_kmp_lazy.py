@@ -21,7 +21,8 @@ OPTIONS = [
 
 @pytest.fixture(scope="module")
 def reference() -> ReferenceDistribution:
-    return fit_reference_distribution(load_example_demonstrations(), n_phases=60, rng=np.random.default_rng(0))
+    demos = load_example_demonstrations()
+    return fit_reference_distribution(demos, n_phases=60, rng=np.random.default_rng(0))
 
 
 def _values(kmp: KMP) -> list[np.ndarray]:

@@ -6,9 +6,9 @@ Modules: :mod:`~sctqp.learning.reference` (GMM/GMR), :mod:`~sctqp.learning.kmp` 
 :mod:`~sctqp.learning.cholesky` (factor helpers), :mod:`~sctqp.learning.orientation` (the orientation KMP on
 quaternions' tangent vectors and its OrientationTrack table), :mod:`~sctqp.learning.kmp_parameters` (defaults,
 limits), :mod:`~sctqp.learning.kmp_corrections` (the KMP's correction API), :mod:`~sctqp.learning.lazy`
-(parts built on first use), :mod:`~sctqp.learning.checks` (boundary checks). The building blocks in system, covariance and
-corrections are used by :class:`KMP` and take already validated arrays; the names below validate their
-arguments.
+(parts built on first use), :mod:`~sctqp.learning.checks` (boundary checks). The building blocks in system,
+covariance and corrections are used by :class:`KMP` and take already validated arrays; the names below
+validate their arguments.
 """
 
 from sctqp.learning.corrections import Corrections
