@@ -132,3 +132,41 @@ def test_a_decision_record_has_its_number_title_and_date(record: Path) -> None:
     lines = record.read_text(encoding="utf-8").splitlines()
     assert lines[0].startswith(f"# {record.name[:4]}. "), f"{record.name}: the title must read '# NNNN. ...'"
     assert any(re.match(r"Date: \d{4}-\d{2}-\d{2}\b", line) for line in lines[:5]), f"{record.name}: no date"
+
+
+def _module_imports() -> dict[str, set[str]]:
+    """sctqp's modules and the sctqp modules each imports (lazy imports inside functions included,
+    ``TYPE_CHECKING`` blocks not: they never run), read from the source by grimp."""
+    import grimp
+
+    graph = grimp.build_graph("sctqp", cache_dir=None, exclude_type_checking_imports=True)
+    return {module: set(graph.find_modules_directly_imported_by(module)) for module in graph.modules}
+
+
+def test_no_import_circle_between_modules() -> None:
+    import graphlib
+
+    imports = _module_imports()
+    # a package's __init__ re-exporting its own submodules is not a circle: drop package -> own child edges
+    edges = {
+        module: {target for target in targets if not target.startswith(module + ".")}
+        for module, targets in imports.items()
+    }
+    try:
+        tuple(graphlib.TopologicalSorter(edges).static_order())
+    except graphlib.CycleError as error:
+        pytest.fail(f"import circle: {' -> '.join(error.args[1])}")
+
+
+def test_no_module_imports_a_private_name_or_module_of_another_package() -> None:
+    imports = _module_imports()
+    crossing = []
+    for module, targets in imports.items():
+        home = module.split(".")[:2]
+        for target in targets:
+            private = any(
+                part.startswith("_") and not part.startswith("__") for part in target.split(".")[2:]
+            )
+            if private and target.split(".")[:2] != home:
+                crossing.append(f"{module} -> {target}")
+    assert not crossing, crossing

@@ -30,7 +30,6 @@ from sctqp.errors import InvalidParameterError
 from sctqp.sim import arms
 from sctqp.sim.arms import ARM_NAMES, ArmSpec, arm_spec
 from sctqp.sim.scene import MujocoArm
-from sctqp.trials import world
 from sctqp.study.trial import run_trial
 from sctqp.study.users import make_user
 from sctqp.tasks.pick import (
@@ -41,6 +40,7 @@ from sctqp.tasks.pick import (
     pick_skills,
 )
 from sctqp.templates import anchor_skill
+from sctqp.trials import world
 from sctqp.trials.view import PersonView, UserOutput
 
 LEVEL_TOLERANCE = 1.02

@@ -79,7 +79,7 @@ def test_skill_save_and_load_methods_still_work_with_a_warning(tmp_path: Path) -
 
 
 @pytest.fixture
-def one_blas_thread():  # noqa: ANN201
+def one_blas_thread():
     """The files were written with one BLAS thread; more threads round the last bits differently."""
     from threadpoolctl import ThreadpoolController
 

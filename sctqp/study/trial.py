@@ -91,25 +91,14 @@ def run_trial(
 
     Raises:
         InvalidParameterError: an unknown task, condition or interface, a user that is not callable, a time
-            that is not > 0.
+            that is not > 0 (:class:`~sctqp.trials.settings.TrialSettings`).
     """
     if not callable(user):
         raise InvalidParameterError(f"user must be callable(PersonView) -> UserOutput, got {user!r}")
     settings = TrialSettings(
-        task=task,
-        condition=condition,
-        seed=seed,
-        interface=interface,
-        severity=severity,
-        max_time=max_time,
-        perception_error=perception_error,
-        displacement=displacement,
-        control_rate=control_rate,
-        skill_seed=skill_seed,
-        stop_on_success=stop_on_success,
-        arm=arm,
-        orientation=orientation,
-    )
+        task, condition, seed, interface, severity, max_time, perception_error, displacement, control_rate,
+        skill_seed, stop_on_success, arm, orientation
+    )  # fmt: skip
     trial = Trial(settings)
     while not trial.done:
         trial.tick(user)

@@ -294,6 +294,73 @@ def _fail(message: str) -> int:
     return 2
 
 
+def _argument_problem(input_device: str, control_rate: float, duration: float | None) -> str | None:
+    """What is wrong with run_teleop's arguments, in one line (None: nothing)."""
+    if input_device not in INPUT_DEVICES:
+        return f"--input must be one of {', '.join(INPUT_DEVICES)}, got {input_device!r}"
+    if duration is not None and (
+        isinstance(duration, bool)
+        or not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0)
+    ):
+        return f"--duration must be a number of seconds > 0, got {duration!r}"
+    if isinstance(control_rate, bool) or not (
+        isinstance(control_rate, (int, float)) and math.isfinite(control_rate) and 0 < control_rate <= 1000
+    ):
+        return f"control rate must be in (0, 1000] Hz and divide 1000 Hz, got {control_rate!r}"
+    if abs(1000.0 / control_rate - round(1000.0 / control_rate)) > 1e-9:
+        return f"control rate must divide the 1000 Hz physics rate (1000, 500, 250...), got {control_rate!r}"
+    return None
+
+
+def _open_view(session: TeleopSession) -> object | None:
+    """The live meshcat view of ``session``, or None (said in one line: no view is no reason not to drive)."""
+    from sctqp.teleop.live_view import LiveView
+
+    try:
+        live = LiveView(session)
+    except Exception as error:
+        print(f"live view unavailable ({type(error).__name__}: {error}); the terminal shows everything")
+        return None
+    print(f"live view: {live.url} (served on 127.0.0.1 only; state, level and status shown there)")
+    return live
+
+
+def _drive(
+    session: TeleopSession,
+    gamepad: GamepadInput | None,
+    live: object | None,
+    duration: float | None,
+    stdin_is_terminal: bool,
+) -> int:
+    """The terminal in raw mode around the paced loop; restores it and closes the view however it ends."""
+    print(KEY_HELP if gamepad is None else GAMEPAD_HELP + "\n" + KEY_HELP)
+    print("status: t | state | phase level status | rtf | missed deadlines | hand | cmd | grip | correction")
+    terminal = RawTerminal() if stdin_is_terminal else None
+    try:
+        if terminal is not None:
+            terminal.__enter__()
+        started = time.monotonic()
+        switch_interval = sys.getswitchinterval()
+        if live is not None:  # the view's thread must not hold the GIL for a whole 5 ms default slice
+            sys.setswitchinterval(VIEW_SWITCH_INTERVAL)
+        try:
+            code = _loop(session, terminal, gamepad, live, duration)
+        finally:
+            sys.setswitchinterval(switch_interval)
+        if live is not None:
+            seconds = time.monotonic() - started
+            frames = live.frames_sent  # type: ignore[attr-defined]
+            rate = frames / seconds if seconds > 0 else 0.0
+            problem = f"; stopped: {live.error}" if live.error else ""  # type: ignore[attr-defined]
+            print(f"live view: {frames} frames ({rate:.1f} per s){problem}", end="\r\n")
+        return code
+    finally:
+        if terminal is not None:
+            terminal.restore()
+        if live is not None:
+            live.close()  # type: ignore[attr-defined]
+
+
 def run_teleop(
     source: Path,
     *,
@@ -313,21 +380,9 @@ def run_teleop(
             (127.0.0.1 only). duration: s of wall time after which the session ends (None: until quit).
         condition: the trial's condition (:class:`TeleopSession`).
     """
-    if input_device not in INPUT_DEVICES:
-        return _fail(f"--input must be one of {', '.join(INPUT_DEVICES)}, got {input_device!r}")
-    if duration is not None and (
-        isinstance(duration, bool)
-        or not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0)
-    ):
-        return _fail(f"--duration must be a number of seconds > 0, got {duration!r}")
-    if isinstance(control_rate, bool) or not (
-        isinstance(control_rate, (int, float)) and math.isfinite(control_rate) and 0 < control_rate <= 1000
-    ):
-        return _fail(f"control rate must be in (0, 1000] Hz and divide 1000 Hz, got {control_rate!r}")
-    if abs(1000.0 / control_rate - round(1000.0 / control_rate)) > 1e-9:
-        return _fail(
-            f"control rate must divide the 1000 Hz physics rate (1000, 500, 250...), got {control_rate!r}"
-        )
+    problem = _argument_problem(input_device, control_rate, duration)
+    if problem is not None:
+        return _fail(problem)
     try:
         check_source(Path(source))
     except SctqpError as error:
@@ -354,47 +409,8 @@ def run_teleop(
             session = TeleopSession(load_source(Path(source)), control_rate=control_rate, condition=condition)
         except SctqpError as error:
             return _fail(str(error))
-        live = None
-        if view:
-            from sctqp.teleop.live_view import LiveView
-
-            try:
-                live = LiveView(session)
-            except Exception as error:  # no view is no reason to refuse driving: say so, go on without
-                print(
-                    f"live view unavailable ({type(error).__name__}: {error}); the terminal shows everything"
-                )
-            else:
-                print(
-                    f"live view: {live.url} (served on 127.0.0.1 only; state, level and status shown there)"
-                )
-        print(KEY_HELP if gamepad is None else GAMEPAD_HELP + "\n" + KEY_HELP)
-        print(
-            "status: t | state | phase level status | rtf | missed deadlines | hand | cmd | grip | correction"
-        )
-        terminal = RawTerminal() if stdin_is_terminal else None
-        try:
-            if terminal is not None:
-                terminal.__enter__()
-            started = time.monotonic()
-            switch_interval = sys.getswitchinterval()
-            if live is not None:  # the view's thread must not hold the GIL for a whole 5 ms default slice
-                sys.setswitchinterval(VIEW_SWITCH_INTERVAL)
-            try:
-                code = _loop(session, terminal, gamepad, live, duration)
-            finally:
-                sys.setswitchinterval(switch_interval)
-            if live is not None:
-                seconds = time.monotonic() - started
-                rate = live.frames_sent / seconds if seconds > 0 else 0.0
-                problem = f"; stopped: {live.error}" if live.error else ""
-                print(f"live view: {live.frames_sent} frames ({rate:.1f} per s){problem}", end="\r\n")
-        finally:
-            if terminal is not None:
-                terminal.restore()
-            if live is not None:
-                live.close()
-        return code
+        live = _open_view(session) if view else None
+        return _drive(session, gamepad, live, duration, stdin_is_terminal)
     except (KeyboardInterrupt, _Terminated) as reason:
         print(f"sctqp teleop: interrupted ({reason or 'Ctrl-C'})", file=sys.stderr)
         return 130
