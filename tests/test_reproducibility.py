@@ -103,3 +103,31 @@ def test_a_trial_repeats_bit_for_bit_in_one_process_and_in_a_fresh_one() -> None
     fresh = _metrics(json.loads(out.stdout.strip().splitlines()[-1]))
     assert fresh == first
     assert float(first["path_length"]) > 0.1 and float(first["effort"]) > 0.5  # the arm moved: a real check
+
+
+def _recorded_rows() -> list[dict[str, str]]:
+    path = Path(__file__).parent / "data" / "study_rows_8269c1a.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "recorded",
+    _recorded_rows(),
+    ids=lambda r: f"{r['task']}-{r['condition']}-{r['interface']}-{r['severity']}",
+)
+def test_study_rows_are_those_of_the_tree_before_the_restructuring(recorded: dict[str, str]) -> None:
+    """Rows recorded with commit 8269c1a (before skills/, templates/, tasks/ and trials/ existed), every
+    condition, task and interface: the trial pipeline reproduces them to the last digit (wall time aside)."""
+    spec = TrialSpec(
+        recorded["task"],
+        recorded["condition"],
+        recorded["interface"],
+        recorded["severity"],
+        int(recorded["user_seed"]),
+        float(recorded["perception_error"]),
+        float(recorded["max_time"]),
+    )
+    row = run_spec(spec)
+    row.pop("wall_s")
+    assert row == recorded
