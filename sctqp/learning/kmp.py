@@ -122,6 +122,7 @@ class KMP(CorrectionMethods):
                 f"covariance_scale must be a positive number or 'calibrated', got {covariance_scale!r}"
             )
         fixed_scale = None if calibrate else positive_number(covariance_scale, "covariance_scale")
+        self.covariance_calibrated = calibrate  # the scale is fitted to the reference (on first use)
         if reference.n_points * reference.dim > MAX_SYSTEM_SIZE:
             raise InvalidParameterError(
                 f"the reference has N D = {reference.n_points} x {reference.dim} = "
@@ -374,7 +375,7 @@ class KMP(CorrectionMethods):
         self._cache_seeded = True  # nothing to seed after a via-point
         self._update_weights()
         self._covariance_cache = None
-        self._corrections = self._corrections.reprojected(self._correction_columns, self.n_points)
+        self._corrections = self._corrections.reprojected(self.correction_columns, self.n_points)
         return update.index
 
     # --- copies --------------------------------------------------------------------------------------------

@@ -108,7 +108,9 @@ class CorrectionMethods:
         response = np.einsum("n,nij->ij", k_hat, solved)
         return -(solved @ np.linalg.inv(response))
 
-    def _correction_columns(self, phase: float, method: str, profile: BumpProfile | None) -> np.ndarray:
+    def correction_columns(self, phase: float, method: str, profile: BumpProfile | None) -> np.ndarray:
+        """(N, D, D): how a correction of ``method`` at ``phase`` (with its arc-length ``profile`` for
+        "arc_bump") shifts the mean's weights per unit of its amount (what a skill file's loader rebuilds)."""
         if method == "paper_eq2":
             return self._projector_columns(phase)
         assert profile is not None

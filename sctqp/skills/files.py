@@ -209,7 +209,7 @@ def _hyperparameters(kmp: KMP) -> np.ndarray:
 
 def _is_calibrated(kmp: object) -> bool:
     """True when the KMP's covariance scale was calibrated at construction (recomputed on load)."""
-    return bool(getattr(kmp._covariance, "calibrated", False))  # type: ignore[attr-defined]
+    return bool(getattr(kmp, "covariance_calibrated", False))
 
 
 def _member_names(path: Path, where: str) -> set[str]:
@@ -374,7 +374,7 @@ def _build(data: dict[str, np.ndarray], where: str) -> Skill:
         phase = float(data["correction_phases"][index])
         if not 0.0 <= phase <= 1.0:
             raise InvalidFileError(f"{where}: correction {index} phase {phase!r} is outside [0, 1]")
-        columns = kmp._correction_columns(phase, method, profile)
+        columns = kmp.correction_columns(phase, method, profile)
         snapshot.start(phase, columns, method, profile)
     snapshot.amounts = data["correction_amounts"].astype(np.float64, copy=True)
     recomputed = sum(
