@@ -131,3 +131,31 @@ def test_study_rows_are_those_of_the_tree_before_the_restructuring(recorded: dic
     row = run_spec(spec)
     row.pop("wall_s")
     assert row == recorded
+
+
+def test_a_trial_does_not_depend_on_who_learned_the_shared_skills_first() -> None:
+    """The live session (no BLAS limit of its own) learns and anchors the pick's cached skills first, with
+    two BLAS threads; a study trial afterwards still gives its recorded row."""
+    recorded = _recorded_rows()[2]
+    code = (
+        "import json; from threadpoolctl import threadpool_limits; "
+        "from sctqp.study.runner import TrialSpec, run_spec; "
+        "from sctqp.teleop.session import TeleopSession\n"
+        "with threadpool_limits(limits=2, user_api='blas'):\n"
+        "    TeleopSession(control_rate=100.0)\n"
+        f"row = run_spec(TrialSpec({recorded['task']!r}, {recorded['condition']!r}, "
+        f"{recorded['interface']!r}, {recorded['severity']!r}, {recorded['user_seed']}, "
+        f"{recorded['perception_error']}, {recorded['max_time']})); row.pop('wall_s'); print(json.dumps(row))"
+    )
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env.pop("OPENBLAS_NUM_THREADS", None)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
+        env=env,
+        timeout=300,
+    )
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == recorded

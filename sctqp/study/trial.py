@@ -1,17 +1,16 @@
 """The study's front end of the trial pipeline: a simulated user in simulated time.
 
 :func:`run_trial` runs one :class:`~sctqp.trials.trial.Trial` of a task, a condition and a user to its end
-and returns its metrics. Any callable ``user(view: PersonView) -> UserOutput`` (:mod:`sctqp.trials.view`)
-drives it; the conditions are those of :mod:`sctqp.trials.conditions`.
+and returns its metrics, with one BLAS thread (:mod:`sctqp.learning.threads`: a trial's result does not
+depend on the process's thread settings). Any callable ``user(view: PersonView) -> UserOutput``
+(:mod:`sctqp.trials.view`) drives it; the conditions are those of :mod:`sctqp.trials.conditions`.
 """
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
-
 from sctqp import moved_attributes
 from sctqp.errors import InvalidParameterError
+from sctqp.learning.threads import with_one_blas_thread
 from sctqp.trials.conditions import workspace_cylinder
 from sctqp.trials.metrics import DEADLOCK_TIME, WALL_LEVEL, TrialResult
 from sctqp.trials.settings import CAP_MARGIN, CONDITIONS, INTERFACES, TrialSettings, study_config
@@ -36,23 +35,7 @@ __getattr__ = moved_attributes(
 )
 
 
-def _single_threaded_blas(function: Callable[..., TrialResult]) -> Callable[..., TrialResult]:
-    """``function`` run with one BLAS thread: the skills' learning and corrections round differently with
-    more threads
-    (docs/decisions/0064-reproducible-trials.md), so a trial's result does not depend on the process's
-    thread settings. threadpoolctl comes with scikit-learn."""
-
-    @functools.wraps(function)
-    def wrapper(*args: object, **kwargs: object) -> TrialResult:
-        from threadpoolctl import ThreadpoolController
-
-        with ThreadpoolController().limit(limits=1, user_api="blas"):
-            return function(*args, **kwargs)
-
-    return wrapper
-
-
-@_single_threaded_blas
+@with_one_blas_thread
 def run_trial(
     task: str,
     condition: str,

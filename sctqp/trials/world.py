@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sctqp.learning.threads import with_one_blas_thread
 from sctqp.robot import RobotModel
 from sctqp.sim.arms import ArmSpec, arm_spec
 from sctqp.sim.scene import MujocoArm
@@ -75,10 +76,12 @@ def _finger_gap(spec: ArmSpec, arm: MujocoArm) -> Callable[[], float]:
     return lambda: float(qpos[finger_1] + qpos[finger_2])
 
 
+@with_one_blas_thread
 def build_world(settings: TrialSettings) -> TrialWorld:
     """Sample the task's placement (seeded by ``settings.seed``), anchor its skills there, load the arm's
-    scene and put the arm at the start of the task's first skill, hand down. Call :meth:`TrialWorld.place`
-    (after the condition is built) to place the objects."""
+    scene and put the arm at the start of the task's first skill, hand down (with one BLAS thread: the same
+    skills whatever the caller's thread settings). Call :meth:`TrialWorld.place` (after the condition is
+    built) to place the objects."""
     task = get_task(settings.task)
     spec = arm_spec(settings.arm)
     rng = np.random.default_rng(settings.seed)

@@ -17,6 +17,7 @@ import numpy as np
 from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet
 from sctqp.errors import InvalidParameterError
 from sctqp.learning import KMP, OrientationKMP, ReferenceDistribution
+from sctqp.learning.threads import with_one_blas_thread
 from sctqp.skills import Skill
 from sctqp.templates import anchor_skill
 
@@ -63,9 +64,11 @@ def learn_pick_skills(rng: np.random.Generator, names: tuple[str, ...] = PICK_SK
 
 
 @functools.lru_cache(maxsize=4)
+@with_one_blas_thread
 def pick_skills(seed: int = 0, *, with_orientation: bool = False) -> dict[str, Skill]:
     """The pick skills learned from the recorded demonstrations (seeded by ``seed``), in the object frame
     (origin at the bottle's base centre, world axes); cached per seed: anchor them, do not correct them.
+    Learned with one BLAS thread, so the cache does not depend on who asked first.
 
     ``with_orientation``: the skills also carry the hand's orientation (an OrientationKMP per skill, learned
     with its own generator seeded by ``seed``, so the position parts equal those without it).
@@ -87,6 +90,7 @@ def pick_skills(seed: int = 0, *, with_orientation: bool = False) -> dict[str, S
 
 
 @functools.lru_cache(maxsize=64)
+@with_one_blas_thread
 def anchored_pick_skills(
     skill_seed: int, base: tuple[float, float, float], with_orientation: bool = False
 ) -> dict[str, Skill]:
@@ -98,6 +102,7 @@ def anchored_pick_skills(
     }
 
 
+@with_one_blas_thread
 def fresh_skills(skills: dict[str, Skill]) -> dict[str, Skill]:
     """New skills on copies of the KMPs of ``skills``: a correction changes only the copies."""
     return {
