@@ -106,7 +106,7 @@ def test_a_trial_repeats_bit_for_bit_in_one_process_and_in_a_fresh_one() -> None
 
 
 def _recorded_rows() -> list[dict[str, str]]:
-    path = Path(__file__).parent / "data" / "study_rows_8269c1a.jsonl"
+    path = Path(__file__).parent / "data" / "study_rows.jsonl"
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
@@ -116,9 +116,12 @@ def _recorded_rows() -> list[dict[str, str]]:
     _recorded_rows(),
     ids=lambda r: f"{r['task']}-{r['condition']}-{r['interface']}-{r['severity']}",
 )
-def test_study_rows_are_those_of_the_tree_before_the_restructuring(recorded: dict[str, str]) -> None:
-    """Rows recorded with commit 8269c1a (before skills/, templates/, tasks/ and trials/ existed), every
-    condition, task and interface: the trial pipeline reproduces them to the last digit (wall time aside)."""
+def test_study_rows_are_the_recorded_ones(recorded: dict[str, str]) -> None:
+    """Fourteen trials, every condition, task and interface, recorded once (tests/data/study_rows.jsonl):
+    the trial pipeline reproduces them to the last digit (wall time aside). The restructuring into skills/,
+    templates/, tasks/ and trials/ kept the rows of 8269c1a to the last digit; the velocity quantum
+    (docs/decisions/0106-velocity-quantum.md) changed them in the last bits (13 of 14 outcomes unchanged, one
+    completion time 30 ms later), and these are its rows."""
     spec = TrialSpec(
         recorded["task"],
         recorded["condition"],
@@ -159,3 +162,37 @@ def test_a_trial_does_not_depend_on_who_learned_the_shared_skills_first() -> Non
         timeout=300,
     )
     assert json.loads(out.stdout.strip().splitlines()[-1]) == recorded
+
+
+@pytest.mark.slow
+def test_a_trial_gives_the_same_row_whichever_proxsuite_build_is_loaded() -> None:
+    """proxsuite imported first loads its AVX build (sctqp cannot choose any more); sctqp imported first
+    loads the portable one. Both give the same trial, bit for bit (the velocity quantum)."""
+    code = (
+        "import json, sys\n"
+        "if sys.argv[1] == 'proxsuite-first':\n"
+        "    import proxsuite\n"
+        "from sctqp.study.runner import TrialSpec, run_spec\n"
+        "from sctqp.control import qp\n"
+        "row = run_spec(TrialSpec('T1', 'C0', '3axis', 'moderate', 0, max_time=20.0)); row.pop('wall_s')\n"
+        "print(json.dumps([qp.proxsuite.proxqp.dense.QP.__module__, row]))"
+    )
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    answers = {}
+    for order in ("sctqp-first", "proxsuite-first"):
+        out = subprocess.run(
+            [sys.executable, "-c", code, order],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=ROOT,
+            env=env,
+            timeout=300,
+        )
+        answers[order] = json.loads(out.stdout.strip().splitlines()[-1])
+    builds = {order: answer[0] for order, answer in answers.items()}
+    assert "avx" not in builds["sctqp-first"], builds
+    if "avx" not in builds["proxsuite-first"]:
+        pytest.skip(f"this processor has no AVX build of proxsuite to compare with ({builds})")
+    assert answers["sctqp-first"][1] == answers["proxsuite-first"][1]
+    assert float(answers["sctqp-first"][1]["path_length"]) > 0.1  # the arm moved

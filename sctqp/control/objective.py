@@ -184,15 +184,23 @@ def _null_space_projection(
             d[a] -= jacobian[ri, a] * y[i]
 
 
+#: The answer's joint velocities are cut towards zero (never faster) to multiples of 2**-30 rad/s (about
+#: 1e-9): proxsuite's builds (portable, AVX-2, AVX-512) answer the same QP 1e-16 apart, which the arm's
+#: contacts would amplify; the cut velocity is the same whichever build is loaded
+#: (docs/decisions/0106-velocity-quantum.md).
+VELOCITY_QUANTUM_INVERSE = float(2**30)
+
+
 @numba.njit(cache=True)
 def read_answer(
     x: np.ndarray, jacobian: np.ndarray, row_excess: np.ndarray, velocity: np.ndarray, predicted: np.ndarray
 ) -> tuple[float, int]:
-    """From the accepted answer x = [v; slack] (nv + 1,): velocity (nv,) = v, predicted (3,) = J_p v;
+    """From the accepted answer x = [v; slack] (nv + 1,): velocity (nv,) = v cut to the quantum, predicted
+    (3,) = J_p v;
     returns (slack, number of rows at their bound: C x - u > -1e-6; padded rows sit at about -1e20)."""
     nv = velocity.shape[0]
     for j in range(nv):
-        velocity[j] = x[j]
+        velocity[j] = math.trunc(x[j] * VELOCITY_QUANTUM_INVERSE) / VELOCITY_QUANTUM_INVERSE
     for r in range(3):
         total = 0.0
         for j in range(nv):
