@@ -94,8 +94,15 @@ def study(
     engine: Annotated[str, typer.Option(help="local (processes) or ray")] = "local",
     address: Annotated[str, typer.Option(help="a Ray cluster's address (with --engine ray)")] = "",
     workers: Annotated[int, typer.Option(help="processes or Ray CPUs (0: every CPU)")] = 0,
+    max_time: Annotated[
+        float, typer.Option(help="a trial's time limit in simulated seconds, more than 0 and at most 3600")
+    ] = 60.0,
 ) -> None:
     """Run the assistance study (as experiments/assistance.py does) and write its summary and figures.
+
+    One run per folder: the run holds OUT/.study.lock until it ends; a second run into OUT is refused (exit
+    2, naming the owner's PID, host and start), and the lock of a killed run is taken over. Lines of
+    trials.csv that are not whole trial rows are skipped by the report, each named by its line number.
 
     Writes: OUT/trials.csv (every finished trial appended; a rerun skips the trials already there), the
     summary and throughput tables and the figures in OUT.
@@ -108,15 +115,19 @@ def study(
         _bad("--users", f"{users} is not allowed; give an integer >= 1 (or 0 for the default)")
     if workers < 0:
         _bad("--workers", f"{workers} is not allowed; give an integer >= 1 (or 0 for every CPU)")
+    if not (math.isfinite(max_time) and 0.0 < max_time <= 3600.0):
+        _bad("--max-time", f"{max_time:g} s is not allowed; give more than 0 and at most 3600 s")
     from sctqp.study.analysis import SUMMARY_FILE, THROUGHPUT_FILE
 
     _check_output_folder("--out", out, ["trials.csv", SUMMARY_FILE, THROUGHPUT_FILE])
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(name, "1")
     from sctqp.study.analysis import write_report
+    from sctqp.study.lock import study_lock
     from sctqp.study.runner import quick_grid, run_grid, study_grid
 
-    specs = quick_grid(users or 3) if quick else study_grid(users or 50)
-    counts = run_grid(specs, out, engine=engine, workers=workers or None, address=address or None)
-    typer.echo(f"{counts['ran']} trials run, {counts['skipped']} already done, of {counts['total']}")
-    typer.echo(write_report(out))
+    specs = quick_grid(users or 3, max_time) if quick else study_grid(users or 50, max_time=max_time)
+    with study_lock(out):  # the whole run, the report included; refused here if another run holds OUT
+        counts = run_grid(specs, out, engine=engine, workers=workers or None, address=address or None)
+        typer.echo(f"{counts['ran']} trials run, {counts['skipped']} already done, of {counts['total']}")
+        typer.echo(write_report(out))

@@ -11,7 +11,9 @@ holds the targets and the Markdown report.
 from __future__ import annotations
 
 import math
+import sys
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 from sctqp.errors import InvalidFileError
@@ -31,7 +33,7 @@ from sctqp.study.cell_stats import (
     wilson,
 )
 from sctqp.study.plots import figures
-from sctqp.study.runner import read_trials
+from sctqp.study.trials_file import load_trials
 
 __all__ = [
     "SUMMARY_FILE",
@@ -291,21 +293,42 @@ def throughput_markdown(rows: list[dict[str, str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(out: Path) -> str:
+def _line_numbers(problems: list[tuple[int, str]], shown: int = 20) -> str:
+    """The line numbers of the problems, the first ``shown`` of them."""
+    numbers = [str(number) for number, _ in problems]
+    return ", ".join(numbers[:shown]) + (f" and {len(numbers) - shown} more" if len(numbers) > shown else "")
+
+
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def write_report(out: Path, report: Callable[[str], None] = _to_stderr) -> str:
     """Write :data:`SUMMARY_FILE`, :data:`THROUGHPUT_FILE` and the figures into ``out`` from out/trials.csv,
-    using only the user seeds that finished every cell; returns the summary.
+    using only its good rows (:func:`~sctqp.study.trials_file.load_trials`) of the user seeds that finished
+    every cell; returns the summary. Each skipped line of trials.csv is passed to ``report`` (one line each,
+    the first ten and a count of the rest; stderr by default) and counted in the summary.
 
     Raises:
-        InvalidFileError: out/trials.csv has no finished trial, or no user seed finished every cell.
+        InvalidFileError: out/trials.csv cannot be read or has no header, has no good trial row, or no user
+            seed finished every cell.
     """
     out = Path(out)
-    rows = read_trials(out / "trials.csv")
+    checked = load_trials(out / "trials.csv")
+    for line in checked.problem_lines():
+        report(line)
+    rows = checked.rows
     if not rows:
         raise InvalidFileError(f"{out / 'trials.csv'} has no finished trial; run the grid first")
     rows, users = balanced(rows)
     if not rows:
         raise InvalidFileError(f"in {out / 'trials.csv'} no user seed has finished every cell yet")
     summary = summary_markdown(rows, users)
+    if checked.problems:
+        summary += (
+            f"\n{len(checked.problems)} lines of trials.csv were skipped (not whole, well-formed trial rows, "
+            f"or a trial seen before): lines {_line_numbers(checked.problems)}.\n"
+        )
     (out / SUMMARY_FILE).write_text(summary)
     (out / THROUGHPUT_FILE).write_text(throughput_markdown(rows))
     figures(rows, out)

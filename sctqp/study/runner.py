@@ -12,8 +12,6 @@ same number of users, give or take one.
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import math
 import os
@@ -24,16 +22,21 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from sctqp.errors import InvalidParameterError
+from sctqp.study.lock import study_lock
+from sctqp.study.trials_file import COLUMNS, KEY_COLUMNS, TrialsLog, load_trials, read_trials, row_key
+from sctqp.study.workers import limit_threads, worker_init
 from sctqp.tasks.pick import PERCEPTION_ERRORS
 from sctqp.tasks.pick import PICK_TASKS as TASKS
 
 __all__ = [
     "COLUMNS",
     "ENGINES",
+    "KEY_COLUMNS",
     "QUICK_CONDITIONS",
     "QUICK_SEVERITIES",
     "SEVERITIES",
@@ -62,33 +65,6 @@ QUICK_SEVERITIES = ("moderate", "severe")
 ENGINES = ("local", "ray")
 #: Conditions in which the system closes the gripper (the simulated participant is told so).
 _AUTOMATIC_GRIPPER = frozenset({"C2", "C3", "auto"})
-
-#: The CSV columns, in order: the trial's key, then its metrics, then the run's bookkeeping.
-KEY_COLUMNS = ("task", "condition", "interface", "severity", "user_seed", "perception_error")
-COLUMNS = (
-    *KEY_COLUMNS,
-    "success",
-    "time_s",
-    "effort",
-    "mode_switches",
-    "collisions",
-    "deadlock",
-    "path_length",
-    "peak_bottle_force",
-    "time_on_wall",
-    "depth_beyond_wall",
-    "touched_box",
-    "longest_state_s",
-    "lift",
-    "tilt_deg",
-    "final_state",
-    "states",
-    "corrections",
-    "fallbacks",
-    "simulated_s",
-    "wall_s",
-    "max_time",
-)
 
 
 @dataclass(frozen=True)
@@ -220,49 +196,7 @@ def run_spec(spec: TrialSpec) -> dict[str, str]:
     return {column: _format(row.get(column)) for column in COLUMNS}
 
 
-def _limit_threads() -> None:
-    """Worker initialiser: one BLAS/OpenMP thread per process (anchoring a skill takes seconds otherwise)."""
-    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[name] = "1"
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
-        pass
-
-
-def read_trials(path: Path) -> list[dict[str, str]]:
-    """The rows of a trials.csv (an unfinished last line, from a killed run, is dropped)."""
-    path = Path(path)
-    if not path.exists():
-        return []
-    text = path.read_text()
-    if not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]  # the last line was cut short
-    rows = []
-    for row in csv.DictReader(io.StringIO(text, newline="")):
-        if None in row or any(
-            value is None or (value == "" and key in KEY_COLUMNS) for key, value in row.items()
-        ):
-            continue  # a line with too many or too few fields
-        rows.append(row)
-    return rows
-
-
-def _row_key(row: dict[str, str]) -> tuple[str, str, str, str, int, float] | None:
-    try:
-        return (
-            row["task"],
-            row["condition"],
-            row["interface"],
-            row["severity"],
-            int(row["user_seed"]),
-            round(float(row["perception_error"]), 4),
-        )
-    except (KeyError, ValueError, TypeError):
-        return None
+_limit_threads = limit_threads  # the old private name
 
 
 def _result_or_report(get: Callable[[], dict[str, str]], spec: TrialSpec) -> dict[str, str] | None:
@@ -277,9 +211,13 @@ def _result_or_report(get: Callable[[], dict[str, str]], spec: TrialSpec) -> dic
 def _local_results(specs: list[TrialSpec], workers: int) -> Iterator[dict[str, str]]:
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[name] = "1"  # inherited by the spawned workers before they import numpy
-    with ProcessPoolExecutor(
-        max_workers=workers, mp_context=get_context("spawn"), initializer=_limit_threads
-    ) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=get_context("spawn"),
+        initializer=worker_init,  # one BLAS thread; the worker ends when this process does
+        initargs=(os.getpid(),),
+    )
+    try:
         pending: set[Future] = set()
         futures_spec: dict[Future, TrialSpec] = {}
 
@@ -303,6 +241,8 @@ def _local_results(specs: list[TrialSpec], workers: int) -> Iterator[dict[str, s
                 spec = next(queue, None)
                 if spec is not None:
                     submit(spec)
+    finally:  # stopped early (an error, ^C, the caller stopped reading): run no queued trial
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _ray_results(specs: list[TrialSpec], workers: int, address: str | None) -> Iterator[dict[str, str]]:
@@ -347,6 +287,42 @@ def _ray_results(specs: list[TrialSpec], workers: int, address: str | None) -> I
             ray.shutdown()
 
 
+def _progress_bar(engine: str, workers: int, total: int, progress: bool):  # a tqdm or None
+    if not (progress and total):
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is in the study extra
+        return None
+    return tqdm(total=total, unit="trial", desc=f"{engine} x{workers}", smoothing=0.05)
+
+
+def _append_results(
+    results: Iterator[dict[str, str]],
+    log: TrialsLog,
+    bar: Any,  # a tqdm or None
+    on_row: Callable[[dict[str, str]], None] | None,
+) -> int:
+    """Append every row of ``results`` to ``log`` as it comes; returns how many."""
+    ran = 0
+    try:
+        for row in results:
+            log.append(row)
+            ran += 1
+            if on_row is not None:
+                on_row(row)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{row['task']} {row['condition']} {row['severity']}", refresh=False)
+    finally:
+        close = getattr(results, "close", None)
+        if close is not None:
+            close()  # a generator stopped early shuts its workers down now, not at garbage collection
+        if bar is not None:
+            bar.close()
+    return ran
+
+
 def run_grid(
     specs: Iterable[TrialSpec],
     out: Path,
@@ -359,6 +335,11 @@ def run_grid(
 ) -> dict[str, int]:
     """Run the trials of ``specs`` not yet in ``out/trials.csv`` and append each as it finishes.
 
+    The run holds the folder's lock (:func:`sctqp.study.lock.study_lock`, re-entrant: a caller may hold it
+    already) from reading trials.csv to its last row: a second run into the folder is refused. A trial counts
+    as done when trials.csv has a good row of it (:func:`sctqp.study.trials_file.load_trials`); each new row
+    is appended whole and fsync'd (:class:`~sctqp.study.trials_file.TrialsLog`).
+
     Args:
         specs: the grid (:func:`study_grid`, :func:`quick_grid`); out: the output folder (created).
         engine: "local" (a pool of spawned processes, one BLAS thread each) or "ray" (a local Ray instance of
@@ -370,6 +351,7 @@ def run_grid(
 
     Raises:
         InvalidParameterError: an unknown engine, workers < 1, or ray asked for but not installed.
+        StudyLockedError: another run holds the folder. InvalidFileError: trials.csv has another header.
     """
     if engine not in ENGINES:
         raise InvalidParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
@@ -379,42 +361,22 @@ def run_grid(
         raise InvalidParameterError(f"workers must be an integer >= 1, got {workers!r}")
     specs = list(specs)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     path = out / "trials.csv"
-    done = {key for key in (_row_key(row) for row in read_trials(path)) if key is not None}
-    todo = [spec for spec in specs if spec.key() not in done]
-    # a file killed mid-line loses its unfinished last line, so the next row starts on its own line
-    if path.exists() and path.stat().st_size > 0:
-        data = path.read_bytes()
-        if not data.endswith(b"\n"):
-            with path.open("r+b") as handle:
-                handle.truncate(data.rfind(b"\n") + 1)
-    new_file = not path.exists() or path.stat().st_size == 0
-    results = (
-        _local_results(todo, int(workers)) if engine == "local" else _ray_results(todo, int(workers), address)
-    )
-    bar = None
-    if progress and todo:
-        try:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(todo), unit="trial", desc=f"{engine} x{workers}", smoothing=0.05)
-        except ImportError:  # pragma: no cover - tqdm is in the study extra
-            bar = None
-    ran = 0
-    with path.open("a", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=COLUMNS)
-        if new_file:
-            writer.writeheader()
-        for row in results:
-            writer.writerow(row)
-            handle.flush()
-            ran += 1
-            if on_row is not None:
-                on_row(row)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(f"{row['task']} {row['condition']} {row['severity']}", refresh=False)
-    if bar is not None:
-        bar.close()
+    with study_lock(out):
+        done = {row_key(row) for row in load_trials(path).rows}
+        todo = [spec for spec in specs if spec.key() not in done]
+        with TrialsLog(path) as log:
+            if log.dropped:
+                print(
+                    f"{path}: cut an unfinished last line ({log.dropped} bytes, from a run stopped while "
+                    "writing it); its trial runs again",
+                    file=sys.stderr,
+                )
+            results = (
+                _local_results(todo, int(workers))
+                if engine == "local"
+                else _ray_results(todo, int(workers), address)
+            )
+            bar = _progress_bar(engine, int(workers), len(todo), progress)
+            ran = _append_results(results, log, bar, on_row)
     return {"total": len(specs), "skipped": len(specs) - len(todo), "ran": ran}
