@@ -32,6 +32,7 @@ from sctqp.study.runner import (
     run_spec,
     study_grid,
 )
+from sctqp.study.trials_file import load_trials
 from sctqp.tasks.pick import PERCEPTION_ERRORS
 
 #: A tiny grid: the full template and teleoperation with the same unimpaired user, and a mild 2-axis user.
@@ -124,6 +125,18 @@ def test_a_rerun_skips_finished_trials_and_redoes_a_truncated_one(local_run, tmp
         _rows_by_key(read_trials(tmp_path / "trials.csv")).keys()
         == _rows_by_key(read_trials(out / "trials.csv")).keys()
     )
+    resumed = (tmp_path / "trials.csv").read_text().splitlines()
+    assert resumed.count(resumed[0]) == 1 and len(resumed) == 4  # one header, each trial once
+    # a row spoiled by hand (a word in a numeric column) is not a finished trial: run again, appended after
+    # it, the spoiled line kept; a further rerun runs nothing (exactly once)
+    spoiled = lines[1].replace(",", ",oops,", 1).split(",")
+    del spoiled[2]
+    (tmp_path / "trials.csv").write_text(lines[0] + ",".join(spoiled) + "".join(lines[2:]))
+    assert run_grid(TINY, tmp_path, engine="local", workers=1, progress=False)["ran"] == 1
+    assert run_grid(TINY, tmp_path, engine="local", workers=1, progress=False)["ran"] == 0
+    checked = load_trials(tmp_path / "trials.csv")
+    assert len(checked.rows) == 3 and [n for n, _ in checked.problems] == [2]
+    assert "condition 'oops'" in checked.problems[0][1]
 
 
 @pytest.mark.slow
@@ -285,7 +298,13 @@ def test_figures_are_written(tmp_path):
 
 @pytest.mark.parametrize(
     ("args", "word"),
-    [(["--engine", "dask"], "--engine"), (["--users", "-1"], "--users"), (["--workers", "-2"], "--workers")],
+    [
+        (["--engine", "dask"], "--engine"),
+        (["--users", "-1"], "--users"),
+        (["--workers", "-2"], "--workers"),
+        (["--max-time", "0"], "--max-time"),
+        (["--max-time", "nan"], "--max-time"),
+    ],
 )
 def test_cli_study_refuses_bad_options_before_running(args, word, tmp_path):
     from typer.testing import CliRunner
