@@ -22,6 +22,7 @@ from sctqp.cli._app import (
     _check_seed,
     app,
 )
+from sctqp.demos.fileio import open_for_writing
 
 DEMO_FILES = (
     "skill.png",
@@ -81,8 +82,15 @@ def demo(
     pick_rollout, lift = _run_pick_template(out, setup, learned.skill, rng, report)
     if html:
         _write_scene(out, setup, learned.skill, adapted, lift, (pick_rollout, correction_rollout))
-    (out / "report.json").write_text(json.dumps(report, indent=2))
-    typer.echo(f"Report: {out / 'report.json'}")
+    typer.echo(f"Report: {write_report_json(out / 'report.json', report)}")
+
+
+def write_report_json(path: Path, report: dict[str, Any]) -> Path:
+    """Write ``report`` as indented JSON to ``path`` atomically (the old file or the new one); returns it."""
+    text = json.dumps(report, indent=2)
+    with open_for_writing(path, "JSON report", binary=False) as handle:
+        handle.write(text)
+    return path
 
 
 def _check_demo_options(out: Path, duration: float, seed: int) -> None:

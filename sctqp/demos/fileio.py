@@ -4,8 +4,8 @@ Every limit is checked before the bytes it guards are read: the file size from `
 uncompressed size from the zip directory, each array's shape and dtype from its ``.npy`` header, CSV line
 lengths and sample counts while streaming. A file that breaks a limit or cannot be parsed raises
 :class:`~sctqp.errors.InvalidFileError` whose one-line message starts with the path and names the problem.
-Design notes: docs/decisions/0028-two-file-error-classes.md, 0029-bounded-file-reading.md and
-0030-checked-savers.md.
+Writing is atomic (:mod:`sctqp.demos.atomic`). Design notes: docs/decisions/0028-two-file-error-classes.md,
+0029-bounded-file-reading.md, 0030-checked-savers.md and 0098-atomic-file-writes.md.
 """
 
 from __future__ import annotations
@@ -21,10 +21,11 @@ from array import array
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
+from sctqp.demos.atomic import AtomicFile
 from sctqp.errors import InvalidFileError, InvalidParameterError
 
 MAX_FILE_BYTES: int = 256 * 2**20
@@ -433,10 +434,14 @@ def _check_csv_header(where: str, number: int, row: list[str], header: tuple[str
 # --- writing ------------------------------------------------------------------------------------------------
 
 
-def open_for_writing(path: str | os.PathLike[str], kind: str, *, binary: bool) -> IO:
-    """Open ``path`` for writing, or raise InvalidFileError when it is a directory or cannot be written.
+def open_for_writing(path: str | os.PathLike[str], kind: str, *, binary: bool) -> AtomicFile:
+    """Open ``path`` for an atomic write; InvalidFileError when it is a directory or cannot be written.
 
-    The parent directory must exist (it is not created). Text files are UTF-8 with "\\n" line ends.
+    Use as ``with open_for_writing(path, kind, binary=...) as handle:``: the bytes go to a temporary file
+    beside ``path`` that replaces it when the block ends normally; on an exception the old file is left as it
+    was and no temporary stays (OSErrors become InvalidFileError naming ``path``; see
+    :class:`sctqp.demos.atomic.AtomicFile`). The parent directory must exist (it is not created). Text files
+    are UTF-8 with "\\n" line ends.
     """
     target = checked_path(path)
     where = describe_path(target)
@@ -449,9 +454,22 @@ def open_for_writing(path: str | os.PathLike[str], kind: str, *, binary: bool) -
         )
     if not parent.is_dir():
         raise InvalidFileError(f"{where}: cannot be written ({describe_path(parent)} is not a folder)")
-    try:
-        if binary:
-            return open(target, "wb")
-        return open(target, "w", encoding="utf-8", newline="")
-    except OSError as error:
-        raise InvalidFileError(f"{where}: cannot be written ({_reason(error)})") from None
+    return AtomicFile(target, where, binary=binary)
+
+
+def save_figure(figure: Any, path: str | os.PathLike[str], **options: Any) -> Path:
+    """Write a matplotlib figure atomically (:func:`open_for_writing`) and return the path written.
+
+    The format is the suffix's (case-insensitive); a path without one gets matplotlib's default format and
+    its suffix appended, as ``figure.savefig(path)`` does. ``options`` go to ``savefig`` (e.g. ``dpi``).
+    """
+    target = checked_path(path)
+    suffix = target.suffix[1:].lower()
+    if not suffix:
+        import matplotlib
+
+        suffix = str(matplotlib.rcParams["savefig.format"])
+        target = target.with_name(f"{target.name}.{suffix}")
+    with open_for_writing(target, "figure", binary=True) as handle:
+        figure.savefig(handle, format=suffix, **options)
+    return target

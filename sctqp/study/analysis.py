@@ -14,6 +14,7 @@ import math
 from collections import defaultdict
 from pathlib import Path
 
+from sctqp.demos.fileio import open_for_writing
 from sctqp.errors import InvalidFileError
 from sctqp.study.cell_stats import CONDITION_COLOR as CONDITION_COLOR
 from sctqp.study.cell_stats import CONDITION_LABEL as CONDITION_LABEL
@@ -306,7 +307,8 @@ def write_report(out: Path) -> str:
     if not rows:
         raise InvalidFileError(f"in {out / 'trials.csv'} no user seed has finished every cell yet")
     summary = summary_markdown(rows, users)
-    (out / SUMMARY_FILE).write_text(summary)
-    (out / THROUGHPUT_FILE).write_text(throughput_markdown(rows))
+    for name, text in ((SUMMARY_FILE, summary), (THROUGHPUT_FILE, throughput_markdown(rows))):
+        with open_for_writing(out / name, "Markdown report", binary=False) as handle:
+            handle.write(text)
     figures(rows, out)
     return summary

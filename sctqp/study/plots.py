@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from sctqp.demos.fileio import save_figure
 from sctqp.study.cell_stats import (
     CONDITION_COLOR,
     CONDITION_LABEL,
@@ -88,7 +89,7 @@ def _success_figure(
     fig.suptitle(f"Success against impairment severity ({n} simulated users per cell)", fontsize=11)
     fig.tight_layout(rect=(0, 0.05, 1, 0.97))
     path = out / "success_vs_severity.png"
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -157,7 +158,7 @@ def _distributions_figure(
     )
     fig.tight_layout(rect=(0, 0.04, 1, 0.97))
     path = out / f"distributions_{variant(task, error).replace(' ', '_')}.png"
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 

@@ -8,6 +8,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sctqp.demos.fileio import save_figure
+
 if TYPE_CHECKING:
     from sctqp.cylinder import GeneralizedCylinder
     from sctqp.demos import DemonstrationSet
@@ -125,7 +127,7 @@ def plot_skill(
 
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    path = save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -175,7 +177,7 @@ def plot_rollout(
     ax.set_xlabel("time [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    path = save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -234,8 +236,7 @@ def plot_correction_preview(
     ax.legend(fontsize=8)
     ax.set_title("correction preview: placed ahead of the arm before deforming")
     fig.tight_layout()
-    out = Path(path)
-    fig.savefig(out, dpi=110)
+    out = save_figure(fig, path, dpi=110)
     plt.close(fig)
     return out
 
@@ -272,7 +273,6 @@ def plot_correction_profiles(
         ax2.set_title("same command, speed along s")
         ax2.legend(fontsize=8)
     fig.tight_layout()
-    out = Path(path)
-    fig.savefig(out, dpi=110)
+    out = save_figure(fig, path, dpi=110)
     plt.close(fig)
     return out

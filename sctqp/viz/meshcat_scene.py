@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from sctqp.demos.fileio import open_for_writing
 from sctqp.errors import InvalidParameterError
 
 if TYPE_CHECKING:
@@ -435,8 +436,11 @@ class SkillScene:
         return position
 
     def save_html(self, path: str | Path) -> Path:
-        """Write the current scene as a self-contained HTML page; returns the path."""
+        """Write the current scene as a self-contained HTML page (atomically: the old page or the new one);
+        returns the path."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(self.visualizer.static_html())
+        page = self.visualizer.static_html()
+        with open_for_writing(path, "HTML", binary=False) as handle:
+            handle.write(page)
         return path
