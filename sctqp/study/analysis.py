@@ -16,6 +16,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
 
+from sctqp.demos.fileio import open_for_writing
 from sctqp.errors import InvalidFileError
 from sctqp.study.cell_stats import CONDITION_COLOR as CONDITION_COLOR
 from sctqp.study.cell_stats import CONDITION_LABEL as CONDITION_LABEL
@@ -329,7 +330,8 @@ def write_report(out: Path, report: Callable[[str], None] = _to_stderr) -> str:
             f"\n{len(checked.problems)} lines of trials.csv were skipped (not whole, well-formed trial rows, "
             f"or a trial seen before): lines {_line_numbers(checked.problems)}.\n"
         )
-    (out / SUMMARY_FILE).write_text(summary)
-    (out / THROUGHPUT_FILE).write_text(throughput_markdown(rows))
+    for name, text in ((SUMMARY_FILE, summary), (THROUGHPUT_FILE, throughput_markdown(rows))):
+        with open_for_writing(out / name, "Markdown report", binary=False) as handle:
+            handle.write(text)
     figures(rows, out)
     return summary
