@@ -306,9 +306,15 @@ def _study_rows() -> list[dict[str, str]]:
 
 
 def _write_trials(folder: Path) -> None:
-    rows = _study_rows()
+    from sctqp.study.runner import COLUMNS
+
+    defaults = {"path_length": "0.5", "longest_state_s": "3.0", "lift": "0.1", "tilt_deg": "1.0"}
+    defaults |= {"final_state": "hold", "states": "approach>hold", "corrections": "0", "fallbacks": "0"}
+    rows = [
+        {column: row.get(column, defaults.get(column, "60.0")) for column in COLUMNS} for row in _study_rows()
+    ]
     with open(folder / "trials.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=list(COLUMNS))
         writer.writeheader()
         writer.writerows(rows)
 
