@@ -74,6 +74,26 @@ def test_each_condition_builds_its_controller_and_template(
     assert set(CONDITIONS) == {"C0", "C1", "C2", "C3", "auto"}
 
 
+def test_a_template_given_in_the_settings_replaces_the_tasks_own() -> None:
+    from sctqp.tasks.pick.template import build_pick_states
+
+    calls = []
+
+    def only_approach_and_descend(skills, options):  # type: ignore[no-untyped-def]
+        calls.append((sorted(skills), options.user_gripper))
+        template = build_pick_states(skills, user_gripper=options.user_gripper)
+        template.go_to(0.0, "descend", "the settings' template starts in descend")
+        return template
+
+    trial = Trial(TrialSettings("T1", "C2", template=only_approach_and_descend))
+    assert calls == [(["approach", "descend", "lift"], False)]
+    assert trial.template is not None and trial.template.active.name == "descend"
+    assert Trial(TrialSettings("T1", "C0", template=only_approach_and_descend)).template is None  # none in C0
+    assert len(calls) == 1
+    with pytest.raises(InvalidParameterError, match="template must be a function"):
+        TrialSettings("T1", "C2", template="pick.toml")  # type: ignore[arg-type]
+
+
 def test_the_view_shows_the_scene_as_a_person_sees_it_and_nothing_of_the_tube() -> None:
     trial = Trial(TrialSettings("T3", "C3", seed=1, interface="2axis"))
     seen: list[PersonView] = []

@@ -75,7 +75,8 @@ class Condition:
             orientation="track" if tracking else "hold",
             alignment=world.spec.alignment(),
         )
-        template = world.task.template(world.skills, options)
+        make = world.settings.template or world.task.template  # the settings' template replaces the task's
+        template = make(world.skills, options)
         template.attach(controller)
         return controller, template
 

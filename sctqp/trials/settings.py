@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,8 @@ from sctqp.control.controller import ControllerConfig
 from sctqp.control.settings import CapSettings, CylinderRowSettings
 from sctqp.errors import InvalidParameterError
 from sctqp.skills import Skill
-from sctqp.tasks import get_task
+from sctqp.tasks import TemplateOptions, get_task
+from sctqp.templates import SharedControlTemplate
 
 __all__ = ["CAP_MARGIN", "CONDITIONS", "INTERFACES", "PHYSICS_RATE", "TrialSettings", "study_config"]
 
@@ -60,7 +62,9 @@ class TrialSettings:
     (None: the task's own draw); control_rate: Hz, a divisor of :data:`PHYSICS_RATE`; skill_seed: seeds the
     skills' learning; stop_on_success: end at success (else run to max_time); arm: "panda", "jaco2" or "ur5";
     orientation: "hold" or "track" (not C0); skills: state skill name -> Skill replacing the task's anchored
-    skills of that name (e.g. a world-frame approach skill from a file), or None.
+    skills of that name (e.g. a world-frame approach skill from a file), or None; template: ``(skills,
+    options) -> SharedControlTemplate`` replacing the task's own template maker (e.g. a template file's; the
+    skills it is given are the world's), or None.
 
     Raises:
         InvalidParameterError: an unknown task, condition, interface or orientation, a bad seed, time or rate.
@@ -80,6 +84,7 @@ class TrialSettings:
     arm: str = "panda"
     orientation: str = "hold"
     skills: dict[str, Skill] | None = None
+    template: Callable[[dict[str, Skill], TemplateOptions], SharedControlTemplate] | None = None
 
     def __post_init__(self) -> None:
         get_task(self.task)
@@ -103,6 +108,11 @@ class TrialSettings:
         for name, skill in (self.skills or {}).items():
             if not isinstance(skill, Skill):
                 raise InvalidParameterError(f"skills[{name!r}] must be a Skill, got {type(skill).__name__}")
+        if self.template is not None and not callable(self.template):
+            raise InvalidParameterError(
+                "template must be a function (skills, options) -> template, got "
+                f"{type(self.template).__name__}"
+            )
 
     @property
     def duration(self) -> float:
