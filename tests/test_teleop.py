@@ -323,9 +323,9 @@ def test_bad_arguments_give_one_line_and_exit_2(tmp_path: Path, capsys: pytest.C
     (tmp_path / "t.toml").write_text("")
     for source, message in [
         (tmp_path / "missing.npz", "no such file"),
-        (tmp_path / "t.toml", "not supported"),
+        (tmp_path / "t.toml", "empty file"),  # a template file is read (load_template), and refused here
     ]:
-        assert run_teleop(source, view=False) == 2
+        assert run_teleop(source, view=False, input_device="none") == 2
         error = capsys.readouterr().err
         assert message in error and str(source) in error and error.count("\n") == 1
 

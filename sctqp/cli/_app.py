@@ -174,5 +174,5 @@ RECORD_SKILLS = ("approach", "descend", "lift")
 """The pick skills ``sctqp record`` can demonstrate."""
 MAX_RECORDED_DEMOS = 100
 """Most demonstrations ``sctqp record`` records in one run."""
-INPUT_DEVICES = ("keyboard", "gamepad")
-"""Input devices of ``sctqp teleop``."""
+INPUT_DEVICES = ("keyboard", "gamepad", "none")
+"""Input devices of ``sctqp teleop`` (and ``script:FILE``, a key script)."""

@@ -22,6 +22,8 @@ from sctqp.cli.skills import _check_source
 
 #: The conditions a person can drive live (the autonomous reference ignores its user).
 LIVE_CONDITIONS = ("C0", "C1", "C2", "C3")
+#: ``--input script:FILE``: a key script (:mod:`sctqp.teleop.script`).
+SCRIPT_PREFIX = "script:"
 
 
 @app.command()
@@ -35,7 +37,15 @@ def teleop(
         ),
     ],
     input_device: Annotated[
-        str, typer.Option("--input", help=f"input device: {' or '.join(INPUT_DEVICES)}")
+        str,
+        typer.Option(
+            "--input",
+            help="keyboard (this terminal, in the foreground: under timeout use 'timeout --foreground'), "
+            "gamepad (evdev), none (no device: the arm holds; for a look at the live view, tests, demos) or "
+            "script:FILE (timed keys, one 'TIME KEY [HOLD]' a line: at TIME s of session time press KEY, a "
+            "key of the key map or 'space'; a move key is held HOLD s; e.g. '0.5 w 2.0' then '3.0 q'); none "
+            "and scripts never touch the terminal",
+        ),
     ] = "keyboard",
     rate: Annotated[float, typer.Option(help="control rate in Hz, 100 to 2000")] = 1000.0,
     live_view: Annotated[bool, typer.Option("--view/--no-view", help="serve the live meshcat view")] = True,
@@ -49,26 +59,49 @@ def teleop(
             "template grasps), C3 (C2 with correction by driving)"
         ),
     ] = "C1",
+    host: Annotated[
+        str,
+        typer.Option(
+            help="the address the live view's page listens on (127.0.0.1: this machine only; 0.0.0.0 serves "
+            "the scene to the whole network)"
+        ),
+    ] = "127.0.0.1",
 ) -> None:
-    """Drive the simulated arm live under shared control, from the keyboard or a gamepad.
+    """Drive the simulated arm live under shared control, from the keyboard, a gamepad or a key script.
 
-    The MuJoCo loop runs paced to the wall clock; a status line in the terminal shows the state, phase,
-    level, status, real-time factor and missed deadlines; --view serves a live meshcat view (robot, table,
-    bottle, tube, directrix, command arrow).
+    A skill file drives the task's template with it as the approach; a template file (sctqp.templates.files)
+    runs instead of the task's template, on its own skill files. The MuJoCo loop runs paced to the wall
+    clock; a status line in the terminal shows the state, phase, level, status, real-time factor and missed
+    deadlines; --view serves a live meshcat view (robot, table, bottle, tube, directrix, command arrow) from a
+    server that ends with the session, however it ends.
 
     Writes: nothing (the terminal status line and the live view only).
     """
+    from sctqp.teleop.local_meshcat_server import host_problem
+    from sctqp.teleop.sources import source_problem
+
+    problem = source_problem(source)
+    if problem is not None and os.path.lexists(source):  # a directory, a FIFO...: say what it is
+        _fail(problem)
     _check_source(source)
-    if input_device not in INPUT_DEVICES:
-        _bad("--input", f"{input_device!r} is not one of {', '.join(INPUT_DEVICES)}")
+    if problem is not None:
+        _fail(problem)
+    script = input_device.startswith(SCRIPT_PREFIX)
+    if input_device not in INPUT_DEVICES and not script:
+        _bad("--input", f"{input_device!r} is not one of {', '.join(INPUT_DEVICES)} or {SCRIPT_PREFIX}FILE")
     if not (math.isfinite(rate) and 100.0 <= rate <= 2000.0):
         _bad("--rate", f"{rate:g} Hz is not allowed; give 100 to 2000 Hz")
     if duration is not None and not (math.isfinite(duration) and 0.0 < duration <= 86400.0):
         _bad("--duration", f"{duration:g} s is not allowed; give more than 0 and at most 86400 s")
     if condition not in LIVE_CONDITIONS:
         _bad("--condition", f"{condition!r} is not one of {', '.join(LIVE_CONDITIONS)}")
-    if not source.is_file():
-        _fail(f"{source}: no such file")
+    problem = host_problem(host)
+    if problem is not None:
+        _bad("--host", problem.removeprefix("--host "))
+    if script:
+        from sctqp.teleop.script import read_key_script
+
+        read_key_script(Path(input_device[len(SCRIPT_PREFIX) :]))  # a bad script: one line, exit 2
     try:
         from sctqp.teleop.session import run_teleop
     except ImportError as error:
@@ -80,6 +113,7 @@ def teleop(
         view=live_view,
         duration=duration,
         condition=condition,
+        host=host,
     )
     raise typer.Exit(code=int(code))
 

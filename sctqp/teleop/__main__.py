@@ -1,4 +1,5 @@
-"""``python -m sctqp.teleop [SOURCE] [--input keyboard|gamepad] [--duration S] [--condition C]``."""
+"""``python -m sctqp.teleop [SOURCE] [--input keyboard|gamepad|none|script:FILE] [--duration S]
+[--condition C] [--host ADDRESS]``."""
 
 from __future__ import annotations
 
@@ -9,6 +10,18 @@ from pathlib import Path
 from sctqp.teleop.gamepad import GAMEPAD_HELP
 from sctqp.teleop.keyboard import KEY_HELP
 
+INPUT_HELP = (
+    "keyboard (this terminal, which must be in the foreground: under timeout use 'timeout --foreground'), "
+    "gamepad (evdev), none (no device: the arm holds; for a look at the live view, tests and demos) or "
+    "script:FILE (timed keys, one 'TIME KEY [HOLD]' a line: at TIME s of session time press KEY, a key "
+    "of the key map or 'space'; a move key is held HOLD s; e.g. '0.5 w 2.0' then '3.0 q'); none and "
+    "scripts never touch the terminal"
+)
+HOST_HELP = (
+    "the address the live view's page listens on (default 127.0.0.1: this machine only; 0.0.0.0 serves "
+    "the scene to the whole network)"
+)
+
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the arguments and run :func:`sctqp.teleop.session.run_teleop`; returns the exit code."""
@@ -18,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
             "Drive the simulated Panda live: the pick template (approach, descend, lift, hold) on the "
             "bundled bottle, its tubes enforced at 1 kHz, paced to the wall clock. Writes nothing; prints a "
             "status line (state, phase, level, status, real-time factor, missed deadlines) and serves a "
-            "live meshcat view on 127.0.0.1."
+            "live meshcat view on 127.0.0.1 (its server ends with the session, however it ends)."
         ),
         epilog=KEY_HELP + "\n" + GAMEPAD_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -27,9 +40,10 @@ def main(argv: list[str] | None = None) -> int:
         "source",
         nargs="?",
         default="bundled",
-        help="the approach skill: a skill file (.npz) or 'bundled' (learned from the bundled demonstrations)",
+        help="what to drive: a skill file (.npz: the approach skill), a template file (.toml: run instead of "
+        "the task's template) or 'bundled' (the approach learned from the bundled demonstrations)",
     )
-    parser.add_argument("--input", default="keyboard", help="keyboard (this terminal) or gamepad (evdev)")
+    parser.add_argument("--input", default="keyboard", help=INPUT_HELP)
     parser.add_argument("--duration", type=float, default=None, help="end after this many seconds")
     parser.add_argument(
         "--condition",
@@ -39,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (divides 1000)")
     parser.add_argument("--no-view", action="store_true", help="do not serve the live meshcat view")
+    parser.add_argument("--host", default="127.0.0.1", help=HOST_HELP)
     args = parser.parse_args(argv)
     from sctqp.teleop.session import run_teleop
 
@@ -49,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         view=not args.no_view,
         duration=args.duration,
         condition=args.condition,
+        host=args.host,
     )
 
 

@@ -9,6 +9,7 @@ repeats keep arriving: for ``initial_timeout`` s after the first press (covering
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import select
 import sys
@@ -29,6 +30,7 @@ __all__ = [
     "KeyboardInput",
     "RawTerminal",
     "parse_keys",
+    "terminal_problem",
 ]
 
 #: Held keys that move the arm (or, while correcting, deform the skill): key -> (axis, sign), world frame.
@@ -159,6 +161,31 @@ class KeyHold:
 
     def held_keys(self, now: float) -> list[str]:
         return [key for key in self._last if self.held(key, now)]
+
+
+def terminal_problem(fd: int | None = None) -> str | None:
+    """Why the terminal on ``fd`` (default stdin) cannot give keys, in one line; None when it can.
+
+    It cannot when ``fd`` is not a terminal, or when this process is not in the terminal's foreground process
+    group (run in the background, e.g. by ``timeout``, which runs its command in a background group): raw
+    mode or a read from there would stop the process (SIGTTOU, SIGTTIN).
+    """
+    try:
+        fd = sys.stdin.fileno() if fd is None else fd
+    except (AttributeError, ValueError, io.UnsupportedOperation):  # closed, or replaced by a pseudo-file
+        return "stdin is not a terminal"
+    if not os.isatty(fd):
+        return "stdin is not a terminal"
+    try:
+        foreground = os.tcgetpgrp(fd)
+    except OSError:  # not this process's controlling terminal: no job control, nothing stops the process
+        return None
+    if foreground != os.getpgrp():
+        return (
+            "this process runs in the background of its terminal (e.g. under timeout: use "
+            "'timeout --foreground')"
+        )
+    return None
 
 
 class RawTerminal:

@@ -3,8 +3,8 @@
 Shown: the robot (with its fingers), the table and bottle, the current state's tube and its directrix, the
 original directrix and the deformed one while correcting, the preview point, the command as an arrow from
 the hand, and the state, level and status as text (meshcat 0.3.2 has no text geometry: the text is drawn by
-PIL into a PNG texture on a thin board). The server listens on 127.0.0.1 only
-(:mod:`sctqp.teleop.local_meshcat_server`).
+PIL into a PNG texture on a thin board). The server is a child process that ends with this one; it listens
+on 127.0.0.1 unless another host is asked for (:mod:`sctqp.teleop.local_meshcat_server`).
 
 The control loop only hands over snapshots (:meth:`LiveView.update`, a copy under a lock); the thread does
 the kinematics and the zmq round trips, so a slow browser or server delays the view, not the control tick.
@@ -98,7 +98,7 @@ class LiveView:
     Attributes: url: the page to open in a browser. frames_sent: frames drawn so far.
     """
 
-    def __init__(self, session: object) -> None:
+    def __init__(self, session: object, *, host: str = "127.0.0.1") -> None:
         import meshcat
         import meshcat.geometry as geometry
         import pinocchio as pin
@@ -110,12 +110,13 @@ class LiveView:
         self.session = session
         from sctqp.teleop import local_meshcat_server
 
-        self._server, zmq_url, self.url = local_meshcat_server.start()  # listens on 127.0.0.1 only
+        # a child that ends with this process; its page on ``host`` (127.0.0.1 unless asked), zmq on 127.0.0.1
+        self._server, zmq_url, self.url = local_meshcat_server.start(host)
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; we print ours
                 self.visualizer = meshcat.Visualizer(zmq_url=zmq_url)
         except BaseException:
-            self._server.kill()
+            self._stop_server()
             raise
         self.scene = SkillScene(self.visualizer)
         arm = session.arm  # type: ignore[attr-defined]
@@ -267,8 +268,15 @@ class LiveView:
         """Stop the thread and the meshcat server."""
         self._stop.set()
         self._thread.join(timeout=2.0)
+        self._stop_server()
+        with contextlib.suppress(Exception):
+            self.visualizer.window.zmq_socket.close(linger=0)
+
+    def _stop_server(self) -> None:
         self._server.kill()
         with contextlib.suppress(Exception):
             self._server.wait(timeout=2.0)
-        with contextlib.suppress(Exception):
-            self.visualizer.window.zmq_socket.close(linger=0)
+        for pipe in (self._server.stdin, self._server.stdout):
+            with contextlib.suppress(Exception):
+                if pipe is not None:
+                    pipe.close()

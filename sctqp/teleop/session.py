@@ -3,8 +3,9 @@
 :class:`TeleopSession` is the live front end of :class:`~sctqp.trials.trial.Trial` (the study's is
 :func:`sctqp.study.trial.run_trial`): it runs one control tick at a time from the person's
 :class:`~sctqp.teleop.keyboard.Intent` (no I/O, no clock: testable).
-:func:`run_teleop` wires it to the terminal or a gamepad, a :class:`~sctqp.teleop.pacing.Pacer`, the status
-line and the live meshcat view.
+:func:`run_teleop` wires it to the terminal, a gamepad, a key script or no device
+(:mod:`sctqp.teleop.inputs`), a :class:`~sctqp.teleop.pacing.Pacer`, the status line and the live meshcat view
+(its server a child that ends with this process); SIGTERM and SIGHUP end it through its finally blocks.
 """
 
 from __future__ import annotations
@@ -14,73 +15,71 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sctqp.errors import InvalidFileError, SctqpError, SimulationError
+from sctqp.errors import SctqpError, SimulationError
 from sctqp.skills import Skill
-from sctqp.teleop.gamepad import GAMEPAD_HELP, GamepadInput, GamepadUnavailableError, open_gamepad
-from sctqp.teleop.keyboard import KEY_HELP, Intent, KeyboardInput, RawTerminal, parse_keys
+from sctqp.teleop.gamepad import GAMEPAD_HELP, GamepadUnavailableError
+from sctqp.teleop.inputs import INPUT_DEVICES, SCRIPT_PREFIX, Inputs, argument_problem, devices
+from sctqp.teleop.keyboard import KEY_HELP, Intent, RawTerminal
+from sctqp.teleop.local_meshcat_server import LOCALHOST, is_loopback
 from sctqp.teleop.pacing import Pacer
+from sctqp.teleop.sources import BUNDLED, check_source, is_template, load_source, load_template_source
 from sctqp.teleop.status_line import Snapshot, format_status
 from sctqp.trials.corrections import PlacedCorrection
 from sctqp.trials.settings import TrialSettings
 from sctqp.trials.trial import Trial
 from sctqp.trials.view import UserOutput
 
-__all__ = ["BUNDLED", "INPUT_DEVICES", "TeleopSession", "check_source", "load_source", "run_teleop"]
+if TYPE_CHECKING:
+    from sctqp.templates import SharedControlTemplate
+    from sctqp.templates.files import LoadedTemplate
 
-#: The special source meaning "the skill learned from the bundled example demonstrations (seed 0)".
-BUNDLED = Path("bundled")
-INPUT_DEVICES = ("keyboard", "gamepad")
+__all__ = [
+    "BUNDLED",
+    "INPUT_DEVICES",
+    "SCRIPT_PREFIX",
+    "TeleopSession",
+    "check_source",
+    "load_source",
+    "load_template_source",
+    "run_teleop",
+]
+
 STATUS_PERIOD = 0.1  # s of wall time between status lines
 INPUT_PERIOD = 0.005  # s between input polls
 VIEW_SWITCH_INTERVAL = 0.0002  # s, the interpreter's thread switch interval while the view runs
 VIEW_PERIOD = 1.0 / 30.0  # s between snapshots handed to the live view (it draws >= 20 Hz)
 
 
-def check_source(source: Path) -> None:
-    """Cheap checks of ``source`` before anything is loaded.
-
-    Raises:
-        InvalidFileError: a template (not supported yet) or a file that does not exist (the message names it).
-    """
-    if source == BUNDLED:
-        return
-    if source.suffix.lower() == ".toml":
-        raise InvalidFileError(
-            f"{source}: template files are not supported by teleop yet; give a skill (.npz)"
-        )
-    if not source.is_file():
-        raise InvalidFileError(f"{source}: no such file (give a skill .npz, or 'bundled')")
-
-
-def load_source(source: Path) -> Skill:
-    """The approach skill of ``source``: :data:`BUNDLED`, or a skill file (``Skill.load``).
-
-    Raises:
-        SctqpError: a missing or unreadable file, an unsupported kind (the message names the file).
-    """
-    check_source(source)
-    if source == BUNDLED:
-        from sctqp.demos import load_example_demonstrations
-
-        return Skill.learn(load_example_demonstrations(), rng=np.random.default_rng(0), name="approach")
-    loader = getattr(Skill, "load", None)
-    if loader is None:
-        raise InvalidFileError(f"{source}: this version of sctqp cannot load skill files yet; use 'bundled'")
-    skill = loader(source)
-    if not isinstance(skill, Skill):
-        raise InvalidFileError(f"{source}: not a skill file")
-    return skill
-
-
 #: Actions that are the trial's buttons (the pipeline handles them as a simulated user's presses).
 _BUTTONS = {"gripper": "gripper", "correct": "correct", "previous_state": "back"}
 #: s, the longest live session (the trial's time limit).
 SESSION_LIMIT = 24 * 3600.0
+
+
+def _file_template(
+    loaded: LoadedTemplate, task: str, condition: str, approach: Skill | None
+) -> tuple[dict[str, Skill], Callable[..., SharedControlTemplate]]:
+    """The trial settings' ``skills`` (the task's start skill: the template's initial state's) and
+    ``template`` (a fresh template of the file on its own skills at each call) for a template file."""
+    from sctqp.errors import InvalidParameterError
+    from sctqp.tasks import get_task
+    from sctqp.templates.files import build_template
+
+    if condition == "C0":
+        raise InvalidParameterError(f"{loaded.path}: condition C0 runs no template; give C1, C2 or C3")
+    if approach is not None:
+        raise InvalidParameterError("give an approach skill or a template, not both")
+    spec = loaded.spec
+    files = {state.skill: loaded.skills[state.name] for state in spec.states}
+    start = loaded.skills[spec.initial]
+    return {get_task(task).start_skill: start}, lambda skills, options: build_template(spec, files)
 
 
 class TeleopSession:
@@ -97,10 +96,12 @@ class TeleopSession:
         control_rate: Hz, a divisor of the 1 kHz physics rate. task: a declared task (default "T1").
         condition: "C1" (default: the person's gripper key closes the gripper; closing it in descend lifts),
             "C0", "C2" or "C3" (C3: the driving correction instead of the placed one).
+        template: a template file read by :func:`~sctqp.templates.files.load_template`, run instead of the
+            task's template (its skills as saved; the arm starts at its initial state's skill), or None.
 
     Raises:
         InvalidParameterError: a control rate that does not divide the physics rate, an unknown task or
-            condition.
+            condition, a template with C0 (which runs none) or with an approach skill.
     """
 
     def __init__(
@@ -110,14 +111,20 @@ class TeleopSession:
         control_rate: float = 1000.0,
         task: str = "T1",
         condition: str = "C1",
+        template: LoadedTemplate | None = None,
     ) -> None:
+        skills = None if approach is None else {"approach": approach}
+        make_template = None
+        if template is not None:
+            skills, make_template = _file_template(template, task, condition, approach)
         settings = TrialSettings(
             task=task,
             condition=condition,
             control_rate=control_rate,
             max_time=SESSION_LIMIT,
             stop_on_success=False,
-            skills=None if approach is None else {"approach": approach},
+            skills=skills,
+            template=make_template,
         )
         self.correction_mode = PlacedCorrection(settings.dt)
         correction = None if condition == "C3" else self.correction_mode
@@ -294,57 +301,43 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _argument_problem(input_device: str, control_rate: float, duration: float | None) -> str | None:
-    """What is wrong with run_teleop's arguments, in one line (None: nothing)."""
-    if input_device not in INPUT_DEVICES:
-        return f"--input must be one of {', '.join(INPUT_DEVICES)}, got {input_device!r}"
-    if duration is not None and (
-        isinstance(duration, bool)
-        or not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0)
-    ):
-        return f"--duration must be a number of seconds > 0, got {duration!r}"
-    if isinstance(control_rate, bool) or not (
-        isinstance(control_rate, (int, float)) and math.isfinite(control_rate) and 0 < control_rate <= 1000
-    ):
-        return f"control rate must be in (0, 1000] Hz and divide 1000 Hz, got {control_rate!r}"
-    if abs(1000.0 / control_rate - round(1000.0 / control_rate)) > 1e-9:
-        return f"control rate must divide the 1000 Hz physics rate (1000, 500, 250...), got {control_rate!r}"
-    return None
-
-
-def _open_view(session: TeleopSession) -> object | None:
+def _open_view(session: TeleopSession, host: str) -> object | None:
     """The live meshcat view of ``session``, or None (said in one line: no view is no reason not to drive)."""
     from sctqp.teleop.live_view import LiveView
 
     try:
-        live = LiveView(session)
+        live = LiveView(session, host=host)
     except Exception as error:
         print(f"live view unavailable ({type(error).__name__}: {error}); the terminal shows everything")
         return None
-    print(f"live view: {live.url} (served on 127.0.0.1 only; state, level and status shown there)")
+    where = (
+        "served on this machine only"
+        if is_loopback(host)
+        else f"served on {host}: anyone who can reach this machine on the network can see it"
+    )
+    print(f"live view: {live.url} ({where}; state, level and status shown there)")
     return live
 
 
 def _drive(
-    session: TeleopSession,
-    gamepad: GamepadInput | None,
-    live: object | None,
-    duration: float | None,
-    stdin_is_terminal: bool,
+    session: TeleopSession, inputs: Inputs, live: object | None, duration: float | None, keys: bool
 ) -> int:
-    """The terminal in raw mode around the paced loop; restores it and closes the view however it ends."""
-    print(KEY_HELP if gamepad is None else GAMEPAD_HELP + "\n" + KEY_HELP)
+    """The terminal in raw mode (``keys``) around the paced loop; restores it and closes the view however it
+    ends."""
+    if keys:
+        print(KEY_HELP if inputs.gamepad is None else GAMEPAD_HELP + "\n" + KEY_HELP)
     print("status: t | state | phase level status | rtf | missed deadlines | hand | cmd | grip | correction")
-    terminal = RawTerminal() if stdin_is_terminal else None
+    terminal = RawTerminal() if keys else None
     try:
         if terminal is not None:
             terminal.__enter__()
+            inputs.terminal = terminal
         started = time.monotonic()
         switch_interval = sys.getswitchinterval()
         if live is not None:  # the view's thread must not hold the GIL for a whole 5 ms default slice
             sys.setswitchinterval(VIEW_SWITCH_INTERVAL)
         try:
-            code = _loop(session, terminal, gamepad, live, duration)
+            code = _loop(session, inputs, live, duration)
         finally:
             sys.setswitchinterval(switch_interval)
         if live is not None:
@@ -369,49 +362,48 @@ def run_teleop(
     view: bool = True,
     duration: float | None = None,
     condition: str = "C1",
+    host: str = LOCALHOST,
 ) -> int:
     """Drive the simulated arm live; returns the exit code (0 done, 1 simulation failure, 2 bad input or no
-    device, 130 interrupted before the loop).
+    device or terminal, 130 interrupted: Ctrl-C, SIGTERM or SIGHUP).
 
     Args:
-        source: a skill file (.npz) or :data:`BUNDLED` (the skill learned from the bundled demonstrations).
-        input_device: "keyboard" (this terminal, raw mode) or "gamepad" (evdev; the terminal's keys still
-            work when it is one). control_rate: Hz, a divisor of 1000. view: serve the live meshcat view
-            (127.0.0.1 only). duration: s of wall time after which the session ends (None: until quit).
-        condition: the trial's condition (:class:`TeleopSession`).
+        source: a skill file (.npz), a template file (.toml, run instead of the task's template) or
+            :data:`BUNDLED` (the skill learned from the bundled demonstrations).
+        input_device: "keyboard" (this terminal, raw mode: it must be the foreground of a terminal),
+            "gamepad" (evdev; the terminal's keys still work when it is one), "none" (the arm holds) or
+            "script:FILE" (timed keys, :mod:`sctqp.teleop.script`); none and scripts never touch the
+            terminal. control_rate: Hz, a divisor of 1000. view: serve the live meshcat view.
+            duration: s of wall time after which the session ends (None: until quit).
+        condition: the trial's condition (:class:`TeleopSession`). host: the address the live view's page
+            listens on (default 127.0.0.1: this machine only).
     """
-    problem = _argument_problem(input_device, control_rate, duration)
+    problem = argument_problem(input_device, control_rate, duration, host)
     if problem is not None:
         return _fail(problem)
     try:
         check_source(Path(source))
-    except SctqpError as error:
+        gamepad, script, keys = devices(input_device)
+    except (SctqpError, GamepadUnavailableError) as error:
         return _fail(str(error))
-    gamepad: GamepadInput | None = None
-    if input_device == "gamepad":
-        try:
-            gamepad = open_gamepad()
-        except GamepadUnavailableError as error:
-            return _fail(str(error))
-    stdin_is_terminal = sys.stdin.isatty()
-    if input_device == "keyboard" and not stdin_is_terminal:
-        if gamepad is not None:
-            gamepad.close()
-        return _fail("keyboard input needs a terminal: stdin is not a TTY (run it in a terminal)")
+    inputs = Inputs(None, gamepad, script)
     previous_handlers = {}
     if threading.current_thread() is threading.main_thread():  # only the main thread may set handlers
         previous_handlers = {
             signum: signal.signal(signum, _raise_terminated) for signum in (signal.SIGTERM, signal.SIGHUP)
         }
+        if not keys:  # in a terminal's background, writing the status line must not stop the process
+            previous_handlers[signal.SIGTTOU] = signal.signal(signal.SIGTTOU, signal.SIG_IGN)
     try:
         print("sctqp teleop: learning the skills and loading the Panda (the first run compiles for ~5 s)...")
         try:
-            session = TeleopSession(load_source(Path(source)), control_rate=control_rate, condition=condition)
+            session = _make_session(Path(source), control_rate, condition)
         except SctqpError as error:
             return _fail(str(error))
-        live = _open_view(session) if view else None
-        return _drive(session, gamepad, live, duration, stdin_is_terminal)
+        live = _open_view(session, host) if view else None
+        return _drive(session, inputs, live, duration, keys)
     except (KeyboardInterrupt, _Terminated) as reason:
+        print(end="\r\n", flush=True)  # off the status line
         print(f"sctqp teleop: interrupted ({reason or 'Ctrl-C'})", file=sys.stderr)
         return 130
     finally:
@@ -421,15 +413,16 @@ def run_teleop(
             gamepad.close()
 
 
-def _loop(
-    session: TeleopSession,
-    terminal: RawTerminal | None,
-    gamepad: GamepadInput | None,
-    live: object | None,
-    duration: float | None,
-) -> int:
-    """The paced loop; returns the exit code. The terminal is in raw mode: lines end with \\r\\n."""
-    keyboard = KeyboardInput()
+def _make_session(source: Path, control_rate: float, condition: str) -> TeleopSession:
+    if is_template(source):
+        return TeleopSession(
+            control_rate=control_rate, condition=condition, template=load_template_source(source)
+        )
+    return TeleopSession(load_source(source), control_rate=control_rate, condition=condition)
+
+
+def _loop(session: TeleopSession, inputs: Inputs, live: object | None, duration: float | None) -> int:
+    """The paced loop; returns the exit code. The terminal may be in raw mode: lines end with \\r\\n."""
     pacer = Pacer(1.0 / session.period)
     intent = Intent(axes=np.zeros(3))
     poll_every = max(1, round(INPUT_PERIOD / session.period))
@@ -443,13 +436,7 @@ def _loop(
             if duration is not None and now >= duration:
                 break
             if session.ticks % poll_every == 0:
-                keys = parse_keys(terminal.read()) if terminal is not None else []
-                intent = keyboard.intent(keys, now)
-                if gamepad is not None:  # held keys win over the stick; both devices' actions count
-                    pad = gamepad.poll()
-                    axes = intent.axes if intent.axes.any() else pad.axes
-                    preview = intent.preview if intent.preview else pad.preview
-                    intent = Intent(axes, preview, intent.actions + pad.actions)
+                intent = inputs.read(now, session.time)
             else:
                 intent = Intent(intent.axes, intent.preview)
             session.tick(intent)
