@@ -242,7 +242,7 @@ BAD_SKILL_FILES = {
     "row_mismatch": r"reference_means has 99 rows, reference_phases 100",
     "tampered_corrections": r"correction_weight_shift does not match",
     "bad_method": r"unknown correction method\(s\) \['teleport'\]",
-    "bad_hyperparameters": r"holds values a skill cannot have \(length_scale",
+    "bad_hyperparameters": r"kmp_hyperparameters\[0\]: length_scale must be a finite number in \[0.001, 10\]",
 }
 
 
@@ -399,7 +399,7 @@ BAD_TEMPLATES = {
     ),
     "mapping_value": (
         GOOD_HEAD + GOOD_STATE + 'mapping = { type = "linear", max_speed = -1.0 }\n',
-        r"state 'a': max_speed must be",
+        r"states\[0\] \('a'\): mapping max_speed takes a number in \(0, 2\] \(m/s\), got -1\.0",
     ),
     "unknown_guard": (
         GOOD_HEAD + GOOD_STATE + '[[states.transitions]]\ntarget = "a"\nguard = { teleported = 1 }\n',
@@ -407,7 +407,7 @@ BAD_TEMPLATES = {
     ),
     "guard_value": (
         GOOD_HEAD + GOOD_STATE + '[[states.transitions]]\ntarget = "a"\nguard = { phase_reached = 2.0 }\n',
-        r"state 'a': phase must be in \[0, 1\]",
+        r"\('a'\) transitions\[0\]: phase_reached takes a number in \[0, 1\] \(a phase\), got 2\.0",
     ),
     "unknown_target": (
         GOOD_HEAD + GOOD_STATE + '[[states.transitions]]\ntarget = "zz"\nguard = { event = "x" }\n',

@@ -66,7 +66,8 @@ def normalized_quaternions(values: ArrayLike, what: str) -> np.ndarray:
             f"{what}: {bad.size} quaternion(s) contain NaN or inf (first at row {int(bad[0])}); all values "
             "must be finite"
         )
-    norms = np.linalg.norm(flat, axis=1)
+    with np.errstate(over="ignore"):  # entries near 1e308: the norm is inf, and refused below
+        norms = np.linalg.norm(flat, axis=1)
     bad = np.flatnonzero(~(np.abs(norms - 1.0) <= QUATERNION_NORM_TOLERANCE))
     if bad.size:
         row = int(bad[0])

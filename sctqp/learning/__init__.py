@@ -13,6 +13,7 @@ validate their arguments.
 
 from sctqp.learning.corrections import Corrections
 from sctqp.learning.kmp import (
+    HYPERPARAMETER_RANGES,
     KMP,
     MAX_CORRECTION_DT,
     MAX_LENGTH_SCALE,
@@ -36,6 +37,7 @@ from sctqp.learning.reference import (
 from sctqp.learning.system import KERNEL_THRESHOLD
 
 __all__ = [
+    "HYPERPARAMETER_RANGES",
     "KERNEL_THRESHOLD",
     "KMP",
     "MAX_CORRECTION_DT",

@@ -62,6 +62,19 @@ def positive_number(value: Any, name: str, *, maximum: float = math.inf, unit: s
     return v
 
 
+def bounded_number(value: Any, name: str, *, minimum: float, maximum: float, unit: str = "") -> float:
+    """A finite number in [minimum, maximum] (both finite, 0 < minimum); the message names the range."""
+    suffix = f" ({unit})" if unit else ""
+    allowed = f"a finite number in [{minimum:g}, {maximum:g}]{suffix}"
+    try:
+        v = real_number(value, name)
+    except InvalidParameterError as exc:
+        raise InvalidParameterError(f"{exc}; {name} must be {allowed}") from None
+    if not (minimum <= v <= maximum):
+        raise InvalidParameterError(f"{name} must be {allowed}, got {value!r}")
+    return v
+
+
 def unit_phase(value: Any, name: str) -> float:
     """A phase in [0, 1]."""
     try:

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike
 
 from sctqp.demos import DemonstrationSet
 from sctqp.errors import InvalidParameterError
-from sctqp.learning.checks import integer, positive_number, real_array, real_number, unit_phase
+from sctqp.learning.checks import integer, real_array, real_number, unit_phase
 from sctqp.learning.corrections import Corrections
 from sctqp.learning.covariance import CovarianceOperator, build_covariance
 from sctqp.learning.kmp_corrections import CorrectionMethods, correction_normalisation
@@ -43,12 +43,21 @@ from sctqp.learning.kmp_parameters import (
     DEFAULT_COVARIANCE_REGULARIZATION,
     DEFAULT_LENGTH_SCALE,
     DEFAULT_REGULARIZATION,
+    HYPERPARAMETER_RANGES,
     KMP_OPTIONS,
     MAX_CORRECTION_DT,
+    MAX_CORRECTION_SPEED,
+    MAX_COVARIANCE_SCALE,
     MAX_LENGTH_SCALE,
+    MAX_REGULARIZATION,
     MAX_SYSTEM_SIZE,
+    MIN_CORRECTION_SPEED,
+    MIN_COVARIANCE_SCALE,
+    MIN_LENGTH_SCALE,
+    MIN_REGULARIZATION,
     MIN_REGULARIZED_VARIANCE,
     check_variance_floor,
+    checked_hyperparameter,
     query_phases,
 )
 from sctqp.learning.lazy import Lazy
@@ -63,11 +72,20 @@ __all__ = [
     "DEFAULT_COVARIANCE_REGULARIZATION",
     "DEFAULT_LENGTH_SCALE",
     "DEFAULT_REGULARIZATION",
+    "HYPERPARAMETER_RANGES",
     "KMP",
     "MAX_CORRECTION_DT",
+    "MAX_CORRECTION_SPEED",
+    "MAX_COVARIANCE_SCALE",
     "MAX_LENGTH_SCALE",
+    "MAX_REGULARIZATION",
     "MAX_SYSTEM_SIZE",
+    "MIN_CORRECTION_SPEED",
+    "MIN_COVARIANCE_SCALE",
+    "MIN_LENGTH_SCALE",
+    "MIN_REGULARIZATION",
     "MIN_REGULARIZED_VARIANCE",
+    "checked_hyperparameter",
 ]
 
 #: The query phases' check, under its earlier name (sctqp.learning.orientation uses it).
@@ -107,21 +125,21 @@ class KMP(CorrectionMethods):
             raise InvalidParameterError(
                 f"reference must be a ReferenceDistribution, got {type(reference).__name__}"
             )
-        self.length_scale = positive_number(length_scale, "length_scale", maximum=MAX_LENGTH_SCALE)
-        self.regularization = positive_number(regularization, "regularization")
-        self.covariance_regularization = positive_number(
-            covariance_regularization, "covariance_regularization"
+        self.length_scale = checked_hyperparameter("length_scale", length_scale)
+        self.regularization = checked_hyperparameter("regularization", regularization)
+        self.covariance_regularization = checked_hyperparameter(
+            "covariance_regularization", covariance_regularization
         )
-        self.correction_speed = positive_number(correction_speed, "correction_speed", unit="m/s")
-        self.covariance_length_scale = positive_number(
-            covariance_length_scale, "covariance_length_scale", maximum=MAX_LENGTH_SCALE
+        self.correction_speed = checked_hyperparameter("correction_speed", correction_speed)
+        self.covariance_length_scale = checked_hyperparameter(
+            "covariance_length_scale", covariance_length_scale
         )
         calibrate = isinstance(covariance_scale, str)
         if calibrate and covariance_scale != "calibrated":
             raise InvalidParameterError(
                 f"covariance_scale must be a positive number or 'calibrated', got {covariance_scale!r}"
             )
-        fixed_scale = None if calibrate else positive_number(covariance_scale, "covariance_scale")
+        fixed_scale = None if calibrate else checked_hyperparameter("covariance_scale", covariance_scale)
         self.covariance_calibrated = calibrate  # the scale is fitted to the reference (on first use)
         if reference.n_points * reference.dim > MAX_SYSTEM_SIZE:
             raise InvalidParameterError(
@@ -199,7 +217,7 @@ class KMP(CorrectionMethods):
         scale = (
             self.length_scale
             if length_scale is None
-            else positive_number(length_scale, "length_scale", maximum=MAX_LENGTH_SCALE)
+            else checked_hyperparameter("length_scale", length_scale)
         )
         return squared_exponential(query_phases(a, "a"), query_phases(b, "b"), scale)
 

@@ -276,8 +276,10 @@ def _kmp(data: dict[str, np.ndarray], prefix: str, where: str) -> KMP:
             raise InvalidFileError(
                 f"{where}: {key} has {data[key].shape[0]} rows, {prefix}reference_phases {phases.shape[0]}"
             )
-    length, cov_length, lam, lam_c, speed, scale = (float(v) for v in data[f"{prefix}kmp_hyperparameters"])
     calibrated = bool(data[f"{prefix}kmp_covariance_calibrated"][0])
+    length, cov_length, lam, lam_c, speed, scale = _checked_hyperparameters(
+        data[f"{prefix}kmp_hyperparameters"], f"{prefix}kmp_hyperparameters", calibrated, where
+    )
     reference = ReferenceDistribution(
         phases.copy(), data[f"{prefix}reference_means"].copy(), data[f"{prefix}reference_covariances"].copy()
     )
@@ -296,6 +298,24 @@ def _kmp(data: dict[str, np.ndarray], prefix: str, where: str) -> KMP:
             f"stored {scale:.12g} (corrupt file)"
         )
     return kmp
+
+
+def _checked_hyperparameters(
+    values: np.ndarray, field: str, calibrated: bool, where: str
+) -> tuple[float, float, float, float, float, float]:
+    """The (6,) hyper-parameters as floats, each within the KMP's range (a calibrated scale is checked
+    against its recomputed value instead); InvalidFileError names the file, the field and the range."""
+    from sctqp.learning.kmp_parameters import HYPERPARAMETER_RANGES, checked_hyperparameter
+
+    out = []
+    for index, (name, value) in enumerate(zip(HYPERPARAMETER_RANGES, values.tolist(), strict=True)):
+        if not (calibrated and name == "covariance_scale"):
+            try:
+                checked_hyperparameter(name, value)
+            except InvalidParameterError as error:
+                raise InvalidFileError(f"{where}: {field}[{index}]: {error}") from None
+        out.append(float(value))
+    return tuple(out)  # type: ignore[return-value]
 
 
 def _orientation(data: dict[str, np.ndarray], where: str) -> OrientationKMP:
@@ -337,9 +357,9 @@ def _build(data: dict[str, np.ndarray], where: str) -> Skill:
         raise InvalidFileError(
             f"{where}: unknown correction method(s) {unknown}; allowed {CORRECTION_METHODS}"
         )
-    numbers = [a for k, a in data.items() if a.dtype.kind == "f"]
-    if not all(np.all(np.isfinite(a)) for a in numbers):
-        raise InvalidFileError(f"{where}: holds NaN or infinite values")
+    bad = sorted(k for k, a in data.items() if a.dtype.kind == "f" and not np.all(np.isfinite(a)))
+    if bad:
+        raise InvalidFileError(f"{where}: holds NaN or infinite values (in {', '.join(bad)})")
     active = int(data["correction_active"][0])
     if not -1 <= active < count:
         raise InvalidFileError(

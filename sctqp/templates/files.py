@@ -24,8 +24,16 @@ A guard is a table with one key: ``phase_reached`` (phase in [0, 1]), ``near_end
 state's own skill), ``time_in_state`` (s), ``event`` (a name), ``grasp_holds`` (true or false: the grasp
 sensor's verdict), ``visits_at_least`` (``{ state = "release", count = 2 }``), ``all_of`` or ``any_of`` (a
 list of guards).
-States that name the same skill file share one :class:`~sctqp.skills.Skill`. Reading uses :mod:`tomllib`;
-writing uses tomli-w.
+States that name the same skill file share one :class:`~sctqp.skills.Skill`. Reading uses :mod:`tomllib`
+(a UTF-8 byte-order mark is skipped); writing uses tomli-w.
+
+Reading refuses, with one line naming the file and the place, what the template cannot use: a
+``format_version`` that is not the integer 1, guards nested deeper than :data:`MAX_GUARD_DEPTH` (checked on
+the text before parsing, and on entry to every level), a state named (``initial``, a transition's
+``target``, ``back``, ``visits_at_least``) that does not exist, and numbers outside their physical bounds:
+``near_end`` in (0, :data:`MAX_NEAR_END`] m, ``time_in_state`` in [0, :data:`MAX_STATE_TIME`] s, a mapping's
+speeds up to :data:`MAX_LINEAR_SPEED` m/s and :data:`MAX_ANGULAR_SPEED` rad/s, its times up to
+:data:`MAX_INPUT_TIME` s (docs/decisions/0105-template-file-bounds.md).
 """
 
 from __future__ import annotations
@@ -44,6 +52,21 @@ from sctqp.control.input_mapping import AngularVelocityMapping, LinearVelocityMa
 from sctqp.demos.fileio import check_readable_file, checked_path, describe_path, open_for_writing, read_head
 from sctqp.errors import InvalidFileError, InvalidParameterError, SctqpError
 from sctqp.skills import Skill, load_skill, save_skill
+from sctqp.templates.file_checks import (
+    MAX_ANGULAR_SPEED,
+    MAX_GUARD_DEPTH,
+    MAX_INPUT_TIME,
+    MAX_LINEAR_SPEED,
+    MAX_NEAR_END,
+    MAX_ORIENTATION_GAIN,
+    MAX_STATE_TIME,
+    MAX_TOML_NESTING,
+    check_guard,
+    check_mapping,
+    check_nesting,
+    guard_states,
+)
+from sctqp.templates.file_checks import fail as _fail
 from sctqp.templates.guards import (
     Guard,
     all_of,
@@ -59,7 +82,15 @@ from sctqp.templates.states import InputMapping, TemplateState, Transition
 from sctqp.templates.template import SharedControlTemplate
 
 __all__ = [
+    "MAX_ANGULAR_SPEED",
+    "MAX_GUARD_DEPTH",
+    "MAX_INPUT_TIME",
+    "MAX_LINEAR_SPEED",
+    "MAX_NEAR_END",
+    "MAX_ORIENTATION_GAIN",
+    "MAX_STATE_TIME",
     "MAX_TEMPLATE_BYTES",
+    "MAX_TOML_NESTING",
     "TEMPLATE_FORMAT",
     "TEMPLATE_FORMAT_VERSION",
     "LoadedTemplate",
@@ -78,19 +109,6 @@ TEMPLATE_FORMAT_VERSION = 1
 """The ``format_version`` this code writes and reads."""
 MAX_TEMPLATE_BYTES = 1_000_000
 """Largest template file read (bytes)."""
-MAX_GUARD_DEPTH = 16
-"""Deepest nesting of all_of / any_of in a guard."""
-
-_GUARD_KEYS = (
-    "phase_reached",
-    "near_end",
-    "time_in_state",
-    "event",
-    "grasp_holds",
-    "visits_at_least",
-    "all_of",
-    "any_of",
-)
 _STATE_KEYS = ("name", "skill", "mapping", "gripper", "back", "holds", "user_gripper", "transitions")
 _TRANSITION_KEYS = ("target", "guard", "description")
 _MAPPINGS = {"linear": LinearVelocityMapping, "angular": AngularVelocityMapping}
@@ -179,6 +197,7 @@ def template_to_toml(spec: TemplateSpec) -> str:
     """The TOML text of ``spec`` (format ``sctqp-template`` version 1), written by tomli-w."""
     if not isinstance(spec, TemplateSpec):
         raise InvalidParameterError(f"spec must be a TemplateSpec, got {type(spec).__name__}")
+    _check_spec(spec)
     document = {
         "format": TEMPLATE_FORMAT,
         "format_version": TEMPLATE_FORMAT_VERSION,
@@ -221,10 +240,6 @@ def save_template(
 # --- reading ------------------------------------------------------------------------------------------------
 
 
-def _fail(where: str, message: str) -> InvalidFileError:
-    return InvalidFileError(f"{where}: {' '.join(message.split())}")
-
-
 def _string(where: str, table: Mapping[str, Any], key: str, *, required: bool = True) -> str | None:
     if key not in table:
         if required:
@@ -242,43 +257,33 @@ def _check_keys(where: str, table: Mapping[str, Any], allowed: tuple[str, ...]) 
         raise _fail(where, f"unknown key(s) {unknown}; allowed: {', '.join(allowed)}")
 
 
-def _check_guard(where: str, guard: Any, depth: int = 0) -> None:
-    if depth > MAX_GUARD_DEPTH:
-        raise _fail(where, f"guard nested deeper than {MAX_GUARD_DEPTH} levels")
-    if not (isinstance(guard, Mapping) and len(guard) == 1):
-        raise _fail(
-            where,
-            f"a guard is a table with exactly one of the keys {', '.join(_GUARD_KEYS)}; got {guard!r:.80}",
-        )
-    ((key, value),) = guard.items()
-    if key not in _GUARD_KEYS:
-        raise _fail(where, f"unknown guard {key!r}; allowed: {', '.join(_GUARD_KEYS)}")
-    if key in ("all_of", "any_of"):
-        if not (isinstance(value, list) and value):
-            raise _fail(where, f"{key} takes a non-empty list of guards, got {value!r:.60}")
-        for inner in value:
-            _check_guard(where, inner, depth + 1)
-    elif key == "event":
-        if not (isinstance(value, str) and value):
-            raise _fail(where, f"event takes a non-empty name, got {value!r:.60}")
-    elif key == "grasp_holds":
-        if not isinstance(value, bool):
-            raise _fail(where, f"grasp_holds takes true or false, got {value!r:.60}")
-    elif key == "visits_at_least":
-        if not (
-            isinstance(value, Mapping)
-            and set(value) == {"state", "count"}
-            and isinstance(value["state"], str)
-            and value["state"]
-            and isinstance(value["count"], int)
-            and not isinstance(value["count"], bool)
-            and value["count"] >= 1
-        ):
-            raise _fail(
-                where, f"visits_at_least takes {{ state = name, count = integer >= 1 }}, got {value!r:.60}"
-            )
-    elif isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(where, f"{key} takes a number, got {value!r:.60}")
+def _check_state_names(where: str, spec: TemplateSpec) -> None:
+    """Every state the spec names (initial, targets, back, visits_at_least) exists."""
+    known = [state.name for state in spec.states]
+    listed = ", ".join(repr(name) for name in known)
+    if len(listed) > 160:
+        listed = listed[:157] + "..."
+    duplicates = sorted({name for name in known if known.count(name) > 1})
+    if duplicates:
+        raise _fail(where, f"state names must be unique; repeated: {duplicates!r:.80}")
+    if spec.initial not in known:
+        raise _fail(where, f"initial state {spec.initial!r:.60} is not one of the states: {listed}")
+    for index, state in enumerate(spec.states):
+        at = f"{where}: states[{index}] ({state.name!r:.60})"
+        if state.back is not None and state.back not in known:
+            raise _fail(at, f"back: steps back to unknown state {state.back!r:.60}; states: {listed}")
+        for number, transition in enumerate(state.transitions):
+            there = f"{at} transitions[{number}]"
+            if transition.target not in known:
+                raise _fail(
+                    there, f"target: transition to unknown state {transition.target!r:.60}; states: {listed}"
+                )
+            for name in guard_states(transition.guard):
+                if name not in known:
+                    raise _fail(
+                        there,
+                        f"visits_at_least: counts the visits of unknown state {name!r:.60}; states: {listed}",
+                    )
 
 
 def _parse(document: Mapping[str, Any], where: str) -> TemplateSpec:
@@ -287,10 +292,11 @@ def _parse(document: Mapping[str, Any], where: str) -> TemplateSpec:
     if name != TEMPLATE_FORMAT:
         raise _fail(where, f"format {name!r:.60}, not a {TEMPLATE_FORMAT!r} file")
     version = document.get("format_version")
-    if version != TEMPLATE_FORMAT_VERSION:
+    if type(version) is not int or version != TEMPLATE_FORMAT_VERSION:  # not 1.0, true or "1"
         raise _fail(
             where,
-            f"{TEMPLATE_FORMAT} format version {version!r:.30}; this sctqp reads {TEMPLATE_FORMAT_VERSION}",
+            f"{TEMPLATE_FORMAT} format version {version!r:.30}; this sctqp reads {TEMPLATE_FORMAT_VERSION} "
+            "(an integer)",
         )
     _check_keys(where, document, ("format", "format_version", "initial", "states"))
     initial = _string(where, document, "initial")
@@ -307,8 +313,7 @@ def _parse(document: Mapping[str, Any], where: str) -> TemplateSpec:
         _check_keys(at, table, _STATE_KEYS)
         skill = _string(at, table, "skill")
         mapping = table.get("mapping", {"type": "linear", "frame": "world"})
-        if not (isinstance(mapping, Mapping) and mapping.get("type") in _MAPPINGS):
-            raise _fail(at, f"mapping must be a table with type = 'linear' or 'angular', got {mapping!r:.80}")
+        check_mapping(at, mapping)
         gripper = _string(at, table, "gripper", required=False)
         if gripper not in (None, "open", "close"):
             raise _fail(at, f"gripper must be 'open' or 'close', got {gripper!r:.30}")
@@ -329,7 +334,7 @@ def _parse(document: Mapping[str, Any], where: str) -> TemplateSpec:
             _check_keys(there, item, _TRANSITION_KEYS)
             if "guard" not in item:
                 raise _fail(there, "missing key 'guard'")
-            _check_guard(there, item["guard"])
+            check_guard(there, item["guard"])
             description = item.get("description", "")
             if not isinstance(description, str):
                 raise _fail(there, f"description must be a string, got {description!r:.30}")
@@ -347,7 +352,9 @@ def _parse(document: Mapping[str, Any], where: str) -> TemplateSpec:
                 user_gripper,
             )
         )
-    return TemplateSpec(initial, tuple(states))  # type: ignore[arg-type]
+    spec = TemplateSpec(initial, tuple(states))  # type: ignore[arg-type]
+    _check_state_names(where, spec)
+    return spec
 
 
 def _guard(spec: Mapping[str, Any], skill: Skill) -> Guard:
@@ -388,10 +395,24 @@ def build_template(spec: TemplateSpec, skills: Mapping[str, Skill]) -> SharedCon
     missing = sorted({state.skill for state in spec.states} - set(skills))
     if missing:
         raise InvalidParameterError(f"no skill given for the skill file(s) {missing} the states name")
+    _check_spec(spec)
     try:
         return _build(spec, skills, "template")
     except InvalidFileError as error:
         raise InvalidParameterError(str(error)) from None
+
+
+def _check_spec(spec: TemplateSpec) -> None:
+    """A spec made in Python holds what a file may: its mappings' numbers and its guards (nesting checked
+    without recursion) within the file's bounds. InvalidParameterError names the state and the problem."""
+    for state in spec.states:
+        at = f"template: state {state.name!r:.60}"
+        try:
+            check_mapping(at, state.mapping)
+            for number, transition in enumerate(state.transitions):
+                check_guard(f"{at} transitions[{number}]", transition.guard)
+        except InvalidFileError as error:
+            raise InvalidParameterError(str(error)) from None
 
 
 def _build(spec: TemplateSpec, files: Mapping[str, Skill], where: str) -> SharedControlTemplate:
@@ -443,15 +464,18 @@ def load_template(path: str | os.PathLike[str]) -> LoadedTemplate:
     if head.startswith(b"PK"):
         raise _fail(where, "is a zip archive (a skill .npz?), not a TOML template")
     try:
-        text = target.read_bytes().decode("utf-8")
+        text = target.read_bytes().decode("utf-8").removeprefix("\ufeff")  # a byte-order mark is skipped
     except UnicodeDecodeError as error:
         raise _fail(where, f"not UTF-8 text ({error.reason} at byte {error.start})") from None
     except OSError as error:
         raise _fail(where, f"cannot be read ({error.strerror})") from None
+    check_nesting(where, text)
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise _fail(where, f"not valid TOML ({error})") from None
+    except RecursionError:  # not reached after _check_nesting; kept so that no other error escapes
+        raise _fail(where, "nested too deeply for the TOML parser") from None
     spec = _parse(document, where)
     files: dict[str, Skill] = {}
     for state in spec.states:
