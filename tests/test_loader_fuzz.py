@@ -95,9 +95,17 @@ def _in_range(name: str) -> st.SearchStrategy[float]:
     return st.floats(low, high)
 
 
-hyperparameters = st.tuples(
-    *(st.one_of(_in_range(name), _EXTREME, st.floats(-1e9, 1e9)) for name in HYPERPARAMETER_RANGES)
-).map(lambda values: np.array(values, dtype=np.float64))
+_HYPER_VALUE = st.one_of(st.floats(-1e9, 1e9), st.floats(allow_nan=True, allow_infinity=True))
+
+
+@st.composite
+def hyperparameters(draw: st.DrawFn, stored: np.ndarray) -> np.ndarray:
+    """``stored`` (6,) with one to three entries replaced: by extreme values, or anywhere in their range."""
+    values = stored.copy()
+    names = list(HYPERPARAMETER_RANGES)
+    for index in draw(st.lists(st.integers(0, 5), min_size=1, max_size=3, unique=True)):
+        values[index] = draw(st.one_of(_EXTREME, _HYPER_VALUE, _in_range(names[index])))
+    return values
 
 
 @st.composite
@@ -143,7 +151,9 @@ def skill_changes(draw: st.DrawFn, arrays: dict[str, np.ndarray]) -> dict[str, n
     changes: dict[str, np.ndarray] = {}
     for prefix in ("", "orientation_"):
         if draw(st.booleans()):
-            changes[f"{prefix}kmp_hyperparameters"] = draw(hyperparameters)
+            changes[f"{prefix}kmp_hyperparameters"] = draw(
+                hyperparameters(arrays[f"{prefix}kmp_hyperparameters"])
+            )
             changes[f"{prefix}kmp_covariance_calibrated"] = np.array(
                 [draw(st.integers(0, 1))], dtype=np.int64
             )
@@ -163,7 +173,7 @@ def _check_loaded_skill(skill: Skill) -> None:
         assert np.all(np.isfinite(skill.orientation_model.kmp.predict_mean(GRID)))
 
 
-@FUZZ
+@settings(FUZZ, max_examples=100)
 @given(data=st.data())
 def test_generated_skill_files_load_or_are_refused_in_one_line(
     skill_arrays: dict[str, np.ndarray], tmp_path: Path, data: st.DataObject
@@ -315,7 +325,10 @@ templates = st.fixed_dictionaries(
         "states": st.lists(_STATE, min_size=1, max_size=2),
     }
 )
-_TOML_NOISE = st.text(alphabet=st.sampled_from(list("[]{}\"'#\n=,\\ a1.\ufeff")), max_size=40)
+_TOML_NOISE = st.one_of(
+    st.text(alphabet=st.sampled_from(list("[]{}\"'#\n=,\\ a1.\ufeff")), max_size=40),
+    st.sampled_from(["[", "{ a = ", "{ any_of = [", "x = [", '"[', "'''[", '"""{', "# [\n["]),
+)
 
 
 def _check_loaded_template(path: Path) -> None:
@@ -354,7 +367,7 @@ _VALID_TEMPLATE = (
     at=st.integers(0, len(_VALID_TEMPLATE)),
     cut=st.integers(0, 20),
     noise=_TOML_NOISE,
-    repeat=st.integers(1, 400),
+    repeat=st.integers(1, 3000),
 )
 def test_damaged_template_text_loads_or_is_refused_in_one_line(
     template_folder: Path, at: int, cut: int, noise: str, repeat: int
