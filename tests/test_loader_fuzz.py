@@ -8,7 +8,7 @@ Each file loads or raises InvalidFileError / InvalidParameterError (InvalidDemon
 demonstrations' contents) with a one-line message naming the file; no other exception ever. A loaded skill's
 predictions and cylinder are finite; a loaded template's guards run. Named cases pin the refusals of issue 19
 (length scales of 1e-150 to 1e-170, a guard nested 10^5 deep, a BOM, unknown states, absurd speeds,
-non-integer format versions).
+non-integer format versions), also through `sctqp view` and what `sctqp teleop` loads.
 """
 
 from __future__ import annotations
@@ -531,3 +531,32 @@ def test_generated_orientation_csvs_load_or_are_refused_in_one_line(
     path = tmp_path / "orientations.csv"
     path.write_text(("\ufeff" if bom else "") + "demo,t,qw,qx,qy,qz\n" + body, encoding="utf-8")
     _check_loaded_demonstrations(OrientationDemonstrationSet.load_csv, path)
+
+
+# -------------------------------------------------------------------------------------------- command line
+def test_view_and_teleop_refuse_a_tiny_length_scale_and_view_a_deep_template_in_one_line(
+    skill_arrays: dict[str, np.ndarray], template_folder: Path, tmp_path: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    from sctqp.cli import app
+
+    hyper = skill_arrays["kmp_hyperparameters"].copy()
+    hyper[0] = 1e-165
+    skill = tmp_path / "tiny.npz"
+    np.savez(skill, **(skill_arrays | {"kmp_hyperparameters": hyper}))
+    deep = template_folder / "deep_cli.toml"
+    deep.write_text(BAD_TEMPLATES["deep_guard"][0], encoding="utf-8")
+    for args, pattern in (
+        (["view", str(skill), "-o", str(tmp_path / "v.html")], "kmp_hyperparameters[0]: length_scale"),
+        (["view", str(deep), "-o", str(tmp_path / "v.html")], "brackets nested more than 40 deep"),
+    ):
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 2, (args, result.output, result.exception)
+        lines = result.stderr.splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ") and pattern in lines[0], result.stderr
+    assert not (tmp_path / "v.html").exists()
+    from sctqp.teleop.session import load_source  # what `sctqp teleop` loads, after its terminal checks
+
+    with pytest.warns(DeprecationWarning), pytest.raises(InvalidFileError, match=r"kmp_hyperparameters\[0\]"):
+        load_source(skill)
