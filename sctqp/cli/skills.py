@@ -58,9 +58,9 @@ def learn(
     x, y, z = end-effector position in m in the robot base frame; lines starting with # are comments, extra
     columns are ignored. Suffixes are case-insensitive; another suffix is read as NPZ if the file is a zip.
 
-    Writes: the skill file at --out (.npz: open it with sctqp view or sctqp teleop, or sctqp.skills.load_skill), or the
-    figure at --out when it ends with .png, .pdf or .svg; the figure (KMP mean, covariance and cylinder) at
-    --figure if given. Nothing else.
+    Writes: the skill file at --out (.npz: open it with sctqp view or sctqp teleop, or
+    sctqp.skills.load_skill), or the figure at --out when it ends with .png, .pdf or .svg; the figure (KMP
+    mean, covariance and cylinder) at --figure if given. Nothing else.
     """
     from sctqp.demos import DemonstrationSet
 
