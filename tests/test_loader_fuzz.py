@@ -14,6 +14,8 @@ non-integer format versions), also through `sctqp view` and what `sctqp teleop` 
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from importlib import resources
 from pathlib import Path
 
@@ -558,5 +560,17 @@ def test_view_and_teleop_refuse_a_tiny_length_scale_and_view_a_deep_template_in_
     assert not (tmp_path / "v.html").exists()
     from sctqp.teleop.session import load_source  # what `sctqp teleop` loads, after its terminal checks
 
-    with pytest.warns(DeprecationWarning), pytest.raises(InvalidFileError, match=r"kmp_hyperparameters\[0\]"):
+    with pytest.raises(InvalidFileError, match=r"kmp_hyperparameters\[0\]"):
         load_source(skill)
+    # and the command itself, with no terminal needed (--input none): one line, exit 2
+    for source, pattern in ((skill, "kmp_hyperparameters[0]: length_scale"), (deep, "nested more than 40")):
+        done = subprocess.run(
+            [sys.executable, "-m", "sctqp.cli", "teleop", str(source), "--input", "none", "--no-view"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            stdin=subprocess.DEVNULL,
+        )
+        assert done.returncode == 2, (done.stdout, done.stderr)
+        errors = done.stderr.strip().splitlines()
+        assert len(errors) == 1 and pattern in errors[0], done.stderr
