@@ -170,7 +170,7 @@ def test_a_new_task_is_a_new_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPa
                     description="the pick's T1 under another name",
                     scene="scene",
                     time_limit=5.0,
-                    sample=pick._sampler("T1"),
+                    sample=pick.sampler("T1"),
                     place=pick.place_objects,
                     skills=pick.anchored_skills,
                     template=pick.pick_template,

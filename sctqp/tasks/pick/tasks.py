@@ -9,6 +9,7 @@ tilted < 20 degrees, nothing touched that must not be, within the trial's time.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -100,7 +101,9 @@ def sample_task(
     return TaskSetup(task, base, perceived, error, box, objects)
 
 
-def _sampler(name: str):
+def sampler(name: str) -> Callable[..., TaskSetup]:
+    """The placement sampler of the pick task ``name`` (a :attr:`Task.sample`)."""
+
     def sample(
         rng: np.random.Generator,
         *,
@@ -200,7 +203,7 @@ TASKS = tuple(
         description=_DESCRIPTIONS[name],
         scene="scene_box" if name == "T3" else "scene",
         time_limit=PICK_TIME_LIMIT,
-        sample=_sampler(name),
+        sample=sampler(name),
         place=place_objects,
         skills=anchored_skills,
         template=pick_template,
