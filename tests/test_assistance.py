@@ -11,6 +11,7 @@ import pytest
 
 from sctqp.errors import InvalidParameterError, SctqpError
 from sctqp.study.analysis import (
+    MIN_USERS_FOR_TARGETS,
     balanced,
     cells,
     figures,
@@ -32,6 +33,7 @@ from sctqp.study.runner import (
     run_spec,
     study_grid,
 )
+from sctqp.study.trials_file import COLUMNS as FILE_COLUMNS
 from sctqp.study.trials_file import load_trials
 from sctqp.tasks.pick import PERCEPTION_ERRORS
 
@@ -301,6 +303,7 @@ def test_figures_are_written(tmp_path):
     [
         (["--engine", "dask"], "--engine"),
         (["--users", "-1"], "--users"),
+        (["--users", "0"], "--users"),
         (["--workers", "-2"], "--workers"),
         (["--max-time", "0"], "--max-time"),
         (["--max-time", "nan"], "--max-time"),
@@ -332,3 +335,70 @@ def test_write_report_writes_the_summary_and_figures(local_run, tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     with pytest.raises(SctqpError, match="no finished trial"):
         write_report(tmp_path / "empty")
+
+
+def _write_full_rows(path, specs) -> None:
+    """A trials.csv with a whole row (every column) per spec: C2 succeeds in 6 s; C0 succeeds in 9 s for even
+    user seeds and fails at max_time for odd ones; the 2-axis C0 switches modes 4 times, C2 once."""
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=FILE_COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        for spec in specs:
+            ok = spec.condition != "C0" or spec.user_seed % 2 == 0
+            time_s = (6.0 if spec.condition == "C2" else 9.0) if ok else spec.max_time
+            switches = 0 if spec.interface == "3axis" else (1 if spec.condition == "C2" else 4)
+            writer.writerow(
+                {
+                    "task": spec.task, "condition": spec.condition, "interface": spec.interface,
+                    "severity": spec.severity, "user_seed": spec.user_seed,
+                    "perception_error": repr(spec.perception_error), "success": int(ok), "time_s": time_s,
+                    "effort": 3.0, "mode_switches": switches, "collisions": 0, "deadlock": 0,
+                    "path_length": 0.8, "peak_bottle_force": 9.0, "time_on_wall": 0.5,
+                    "depth_beyond_wall": 0.0, "touched_box": 0, "longest_state_s": 4.0,
+                    "lift": 0.15 if ok else 0.0, "tilt_deg": 2.0, "final_state": "hold" if ok else "approach",
+                    "states": "approach>descend>grasp>lift>hold" if ok else "approach", "corrections": 0,
+                    "fallbacks": 0, "simulated_s": time_s, "wall_s": time_s / 25.0, "max_time": spec.max_time,
+                }
+            )  # fmt: skip
+
+
+def test_a_run_too_small_to_judge_says_so_instead_of_judging(tmp_path):
+    from sctqp.study.analysis import write_report
+
+    _write_full_rows(tmp_path / "trials.csv", quick_grid(3))
+    summary = write_report(tmp_path)
+    assert load_trials(tmp_path / "trials.csv").problems == []  # the rows are whole trial rows
+    assert summary.startswith("24 trials, 3 simulated users per cell")
+    assert "| T1 | 3axis | severe | C2 | 3/3 |" in summary  # the cells are still reported
+    assert "Targets not judged: 3 simulated users per cell is too few to judge them" in summary
+    assert "| target | reached |" not in summary and "| yes |" not in summary and "| no |" not in summary
+    assert (tmp_path / "summary.md").read_text(encoding="utf-8") == summary
+    # one user short of the threshold: still not judged; at the threshold: judged, the targets unchanged
+    rows = load_trials(tmp_path / "trials.csv").rows
+    assert "Targets not judged: 1 simulated user per cell" in summary_markdown(rows, 1)
+    _write_full_rows(tmp_path / "trials.csv", quick_grid(MIN_USERS_FOR_TARGETS - 1))
+    rows = load_trials(tmp_path / "trials.csv").rows
+    assert f"Targets not judged: {MIN_USERS_FOR_TARGETS - 1} simulated" in summary_markdown(rows, 19)
+    _write_full_rows(tmp_path / "trials.csv", quick_grid(MIN_USERS_FOR_TARGETS))
+    rows = load_trials(tmp_path / "trials.csv").rows
+    judged = summary_markdown(rows, MIN_USERS_FOR_TARGETS)
+    assert "Targets not judged" not in judged and "| target | reached | measured |" in judged
+    assert "| C2 success >= 95 % on T1 at every severity | yes | 4/4 cells" in judged
+    assert "| moderate/severe: C2 success >= C0 + 25 points (T1, T2 <= 2 cm, T3) | yes |" in judged
+
+
+def test_cli_study_quick_prints_that_it_is_too_small_to_judge(tmp_path):
+    """``sctqp study --quick`` end to end on a folder whose trials are all done (none is run again)."""
+    from typer.testing import CliRunner
+
+    from sctqp.cli import app
+
+    out = tmp_path / "quick"
+    out.mkdir()
+    _write_full_rows(out / "trials.csv", quick_grid(3))
+    result = CliRunner().invoke(app, ["study", "--quick", "--out", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    assert "0 trials run, 24 already done, of 24" in result.stdout
+    assert "Targets not judged: 3 simulated users per cell is too few to judge them" in result.stdout
+    assert "| yes |" not in result.stdout and "targets reached" not in result.stdout
+    assert "Targets not judged" in (out / "summary.md").read_text(encoding="utf-8")

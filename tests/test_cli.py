@@ -314,6 +314,20 @@ def test_teleop_calls_the_live_session_or_says_it_is_missing(skill_npz: Path) ->
         assert callable(run_teleop)  # the live session itself is tested in the teleop package's tests
 
 
+def test_study_help_shows_the_real_user_defaults() -> None:
+    from sctqp.cli.sessions import QUICK_USERS, STUDY_USERS, TARGET_USERS
+    from sctqp.study.analysis import MIN_USERS_FOR_TARGETS
+
+    result = _run(["study", "--help"])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.stdout.replace("│", " ").split())
+    users = text[text.index("--users") : text.index("--engine")]
+    assert "[default: (50; 3 with --quick)]" in users and "[default: 0]" not in users, users
+    assert "fewer than 20 is too few to judge the study's targets" in users, users
+    assert (STUDY_USERS, QUICK_USERS, TARGET_USERS) == (50, 3, MIN_USERS_FOR_TARGETS)
+    assert "EXPERIMENTS.md" in text  # where the tasks, conditions and severities are defined
+
+
 def test_study_fronts_the_experiment_script() -> None:
     result = _run(["study", "--help"])
     assert result.exit_code == 0 and "experiments/assistance.py" in " ".join(result.stdout.split())

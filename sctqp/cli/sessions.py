@@ -24,6 +24,12 @@ from sctqp.cli.skills import _check_source
 LIVE_CONDITIONS = ("C0", "C1", "C2", "C3")
 #: ``--input script:FILE``: a key script (:mod:`sctqp.teleop.script`).
 SCRIPT_PREFIX = "script:"
+#: ``sctqp study``'s simulated users per cell without ``--users``: the full study, and ``--quick``.
+STUDY_USERS = 50
+QUICK_USERS = 3
+#: The fewest users per cell whose summary judges the targets (``sctqp.study.analysis.MIN_USERS_FOR_TARGETS``,
+#: repeated here so that the help does not import the analysis).
+TARGET_USERS = 20
 
 
 @app.command()
@@ -123,8 +129,21 @@ def study(
     out: Annotated[
         Path, typer.Option(help="output folder: trials.csv, the summary and throughput tables, figures")
     ] = Path("out/study"),
-    quick: Annotated[bool, typer.Option(help="T1, C0 and C2, moderate and severe, both joysticks")] = False,
-    users: Annotated[int, typer.Option(help="simulated users per cell (default 50; with --quick 3)")] = 0,
+    quick: Annotated[
+        bool,
+        typer.Option(
+            help=f"a smoke run: T1, C0 and C2, moderate and severe, both joysticks (8 cells), {QUICK_USERS} "
+            "users a cell unless --users says otherwise: too few to judge the targets"
+        ),
+    ] = False,
+    users: Annotated[
+        int | None,
+        typer.Option(
+            help="simulated users per cell (user seeds 0 to N-1, the same people in every cell); fewer than "
+            f"{TARGET_USERS} is too few to judge the study's targets",
+            show_default=f"{STUDY_USERS}; {QUICK_USERS} with --quick",
+        ),
+    ] = None,
     engine: Annotated[str, typer.Option(help="local (processes) or ray")] = "local",
     address: Annotated[str, typer.Option(help="a Ray cluster's address (with --engine ray)")] = "",
     workers: Annotated[int, typer.Option(help="processes or Ray CPUs (0: every CPU)")] = 0,
@@ -133,6 +152,9 @@ def study(
     ] = 60.0,
 ) -> None:
     """Run the assistance study (as experiments/assistance.py does) and write its summary and figures.
+
+    The tasks (T1-T3), conditions (C0-C3, auto), joysticks and severities are defined at the top of
+    EXPERIMENTS.md. The full grid is 192 cells of 50 users (9,600 trials, about an hour on 2 cores).
 
     One run per folder: the run holds OUT/.study.lock until it ends; a second run into OUT is refused (exit
     2, naming the owner's PID, host and start), and the lock of a killed run is taken over. Lines of
@@ -145,8 +167,12 @@ def study(
 
     if engine not in ENGINES:
         _bad("--engine", f"{engine!r} is not an engine; give one of {', '.join(ENGINES)}")
-    if users < 0:
-        _bad("--users", f"{users} is not allowed; give an integer >= 1 (or 0 for the default)")
+    if users is not None and users < 1:
+        _bad(
+            "--users",
+            f"{users} is not allowed; give an integer >= 1 (without --users: {STUDY_USERS}, or {QUICK_USERS} "
+            "with --quick)",
+        )
     if workers < 0:
         _bad("--workers", f"{workers} is not allowed; give an integer >= 1 (or 0 for every CPU)")
     if not (math.isfinite(max_time) and 0.0 < max_time <= 3600.0):
@@ -160,7 +186,9 @@ def study(
     from sctqp.study.lock import study_lock
     from sctqp.study.runner import quick_grid, run_grid, study_grid
 
-    specs = quick_grid(users or 3, max_time) if quick else study_grid(users or 50, max_time=max_time)
+    if users is None:
+        users = QUICK_USERS if quick else STUDY_USERS
+    specs = quick_grid(users, max_time) if quick else study_grid(users, max_time=max_time)
     with study_lock(out):  # the whole run, the report included; refused here if another run holds OUT
         counts = run_grid(specs, out, engine=engine, workers=workers or None, address=address or None)
         typer.echo(f"{counts['ran']} trials run, {counts['skipped']} already done, of {counts['total']}")

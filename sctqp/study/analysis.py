@@ -37,6 +37,7 @@ from sctqp.study.plots import figures
 from sctqp.study.trials_file import load_trials
 
 __all__ = [
+    "MIN_USERS_FOR_TARGETS",
     "SUMMARY_FILE",
     "THROUGHPUT_FILE",
     "Cell",
@@ -57,6 +58,10 @@ __all__ = [
 #: The report's Markdown files in the output folder (outputs, not files of the repository).
 SUMMARY_FILE = "summary" + ".md"
 THROUGHPUT_FILE = "throughput" + ".md"
+#: The fewest simulated users per cell from which the report judges the targets (a smaller run, such as
+#: ``--quick`` with 3, reports its cells but says it is too small to judge them; why 20:
+#: docs/decisions/0108-small-runs-judge-no-targets.md).
+MIN_USERS_FOR_TARGETS = 20
 
 
 def targets(table: dict[tuple, Cell], pairs: list[Pair]) -> list[tuple[str, bool, str]]:
@@ -219,7 +224,8 @@ def success_table_markdown(rows: list[dict[str, str]]) -> str:
 
 
 def summary_markdown(rows: list[dict[str, str]], users: int) -> str:
-    """The results as Markdown: the cell table, the paired C2-C0 table, the targets."""
+    """The results as Markdown: the cell table, the paired C2-C0 table, the targets (judged only with at least
+    :data:`MIN_USERS_FOR_TARGETS` ``users`` per cell)."""
     table = cells(rows)
     pairs = paired(rows)
     lines = [
@@ -260,10 +266,23 @@ def summary_markdown(rows: list[dict[str, str]], users: int) -> str:
             f"{100 * p.difference_ci[0]:+.0f} to {100 * p.difference_ci[1]:+.0f} | "
             f"{p.c2_only} | {p.c0_only} | {p.mcnemar_p:.2g} | {dt} | {p.switches_c2} / {p.switches_c0} |"
         )
-    lines += ["", "| target | reached | measured |", "|---|---|---|"]
+    lines += ["", *_targets_markdown(table, pairs, users)]
+    return "\n".join(lines) + "\n"
+
+
+def _targets_markdown(table: dict[tuple, Cell], pairs: list[Pair], users: int) -> list[str]:
+    """The targets table, or with fewer than :data:`MIN_USERS_FOR_TARGETS` users per cell one line saying
+    the run is too small to judge them."""
+    if users < MIN_USERS_FOR_TARGETS:
+        return [
+            f"Targets not judged: {users} simulated user{'s' if users != 1 else ''} per cell is too few "
+            f"to judge them (at least {MIN_USERS_FOR_TARGETS} per cell; the full study runs 50). The cells "
+            "above show that the grid runs, not whether the targets are reached."
+        ]
+    lines = ["| target | reached | measured |", "|---|---|---|"]
     for statement, reached, measured in targets(table, pairs):
         lines.append(f"| {statement} | {'yes' if reached else 'no'} | {measured} |")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def throughput_markdown(rows: list[dict[str, str]]) -> str:
