@@ -331,7 +331,7 @@ def test_bad_arguments_give_one_line_and_exit_2(tmp_path: Path, capsys: pytest.C
 
 
 # ---------------------------------------------------------------- in a real terminal, through tmux
-STATUS = re.compile(r"phase (?P<phase>\d\.\d\d) .*\| hand x (?P<x>[-+]\d\.\d{3}) .*\| cmd (?P<cmd>\S+)")
+STATUS = re.compile(r"\| cmd (?P<cmd>\S+) \| phase (?P<phase>\d\.\d\d) .*\| hand x (?P<x>[-+]\d\.\d{3})")
 
 
 def _tmux(*args: str) -> str:

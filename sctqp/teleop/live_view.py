@@ -22,7 +22,7 @@ import numpy as np
 
 from sctqp.teleop.status_line import Snapshot
 
-__all__ = ["LiveView", "arrow_transforms", "text_png"]
+__all__ = ["BOARD_COLUMNS", "LiveView", "arrow_transforms", "board_lines", "text_png"]
 
 VIEW_RATE = 30.0  # Hz, at most, frames sent to the browser
 TUBE_RATE = 5.0  # Hz, at most, while a correction deforms the tube
@@ -31,6 +31,7 @@ TEXT_SIZE = (640, 120)  # px
 BOARD_SIZE = (0.64, 0.12)  # m
 ARROW_LENGTH = 0.15  # m for a full-deflection command
 CAMERA_DIRECTION = np.array([1.2, -1.0, 0.8])
+BOARD_COLUMNS = 64  # characters of a board line (5 lines on TEXT_SIZE)
 
 
 def text_png(lines: list[str], size: tuple[int, int] = TEXT_SIZE) -> bytes:
@@ -40,15 +41,34 @@ def text_png(lines: list[str], size: tuple[int, int] = TEXT_SIZE) -> bytes:
     image = Image.new("RGB", size, "white")
     draw = ImageDraw.Draw(image)
     try:
-        font = ImageFont.load_default(size=max(10, size[1] // (len(lines) + 1)))
+        font = ImageFont.load_default(size=max(10, int(0.8 * (size[1] - 8) / max(len(lines), 1))))
     except TypeError:  # Pillow < 10.1 has one fixed-size default font
         font = ImageFont.load_default()
-    step = size[1] / max(len(lines), 1)
+    step = (size[1] - 8) / max(len(lines), 1)
     for i, line in enumerate(lines):
         draw.text((8, 4 + i * step), line, fill="black", font=font)
     buffer = io.BytesIO()
     image.save(buffer, format="PNG")
     return buffer.getvalue()
+
+
+def board_lines(snapshot: Snapshot) -> tuple[str, ...]:
+    """The board's five lines: the guidance (what to do now, wrapped on two), the last event, the state with
+    the gripper and the correction, the controller's numbers; each at most :data:`BOARD_COLUMNS` long."""
+    import textwrap
+
+    guidance = textwrap.wrap("> " + (snapshot.guidance or "-"), BOARD_COLUMNS, subsequent_indent="  ")
+    if len(guidance) > 2:
+        guidance = [guidance[0], textwrap.shorten(" ".join(guidance[1:]), BOARD_COLUMNS, placeholder="...")]
+    guidance += [""] * (2 - len(guidance))
+    lines = (
+        *guidance,
+        f"last: {snapshot.message}" if snapshot.message else "",
+        f"state {snapshot.state}   gripper {snapshot.gripper}   correction {snapshot.correction}",
+        f"phase {snapshot.phase:.2f} level {snapshot.level:.2f} {snapshot.status} "
+        f"rtf {snapshot.real_time_factor:.2f} missed {snapshot.missed}",
+    )
+    return tuple(line if len(line) <= BOARD_COLUMNS else line[: BOARD_COLUMNS - 3] + "..." for line in lines)
 
 
 def _rotation_y_to(direction: np.ndarray) -> np.ndarray:
@@ -249,11 +269,7 @@ class LiveView:
         if arrow is not None:
             self.visualizer["command"]["shaft"].set_transform(arrow[0])
             self.visualizer["command"]["head"].set_transform(arrow[1])
-        text = (
-            f"state {snapshot.state}   level {snapshot.level:.2f}   status {snapshot.status}",
-            f"phase {snapshot.phase:.2f}   gripper {snapshot.gripper}   correction {snapshot.correction}",
-            f"real-time factor {snapshot.real_time_factor:.2f}   missed deadlines {snapshot.missed}",
-        )
+        text = board_lines(snapshot)
         if text != self._text and now - self._last_text >= 1.0 / TEXT_RATE:
             self._text = text
             self._last_text = now

@@ -25,12 +25,13 @@ import numpy as np
 from sctqp.errors import SctqpError, SimulationError
 from sctqp.skills import Skill
 from sctqp.teleop.gamepad import GAMEPAD_HELP, GamepadUnavailableError
+from sctqp.teleop.guidance import Situation, guidance, situation, state_events
 from sctqp.teleop.inputs import INPUT_DEVICES, SCRIPT_PREFIX, Inputs, argument_problem, devices
 from sctqp.teleop.keyboard import KEY_HELP, Intent, RawTerminal
 from sctqp.teleop.local_meshcat_server import LOCALHOST, is_loopback
 from sctqp.teleop.pacing import Pacer
 from sctqp.teleop.sources import BUNDLED, check_source, is_template, load_source, load_template_source
-from sctqp.teleop.status_line import Snapshot, format_status
+from sctqp.teleop.status_line import Snapshot, StatusScreen
 from sctqp.trials.corrections import PlacedCorrection
 from sctqp.trials.settings import TrialSettings
 from sctqp.trials.trial import Trial
@@ -126,6 +127,7 @@ class TeleopSession:
             skills=skills,
             template=make_template,
         )
+        self._events = {} if template is None else state_events(template.spec)
         self.correction_mode = PlacedCorrection(settings.dt)
         correction = None if condition == "C3" else self.correction_mode
         self.trial = Trial(settings, correction=correction)
@@ -253,6 +255,16 @@ class TeleopSession:
             self._announced_success = True
             self.message = f"done: the task succeeded in {self.trial.time_s:.1f} s"
 
+    def situation(self) -> Situation:
+        """What :func:`~sctqp.teleop.guidance.guidance` reads now."""
+        return situation(self.trial, self.gripper_state, self._events)
+
+    @property
+    def gripper_state(self) -> str:
+        """ "open" or "closed": where the gripper is commanded."""
+        midpoint = 0.5 * (self.gripper.open_opening + self.gripper.closed_opening)
+        return "open" if self.gripper.target > midpoint else "closed"
+
     def outcome(self) -> str:
         """One line on the trial's outcome (success, time, state changes)."""
         result = self.trial.result()
@@ -264,8 +276,6 @@ class TeleopSession:
 
     def snapshot(self, pacer: Pacer | None = None) -> Snapshot:
         """What the status line and the view show now."""
-        opening = self.gripper.target
-        midpoint = 0.5 * (self.gripper.open_opening + self.gripper.closed_opening)
         return Snapshot(
             time=self.time,
             state="-" if self.template is None else self.template.active.name,
@@ -274,7 +284,7 @@ class TeleopSession:
             status=self.status,
             position=self.arm.ee_position(),
             command=self.command.copy(),
-            gripper="open" if opening > midpoint else "closed",
+            gripper=self.gripper_state,
             correction=self.correction,
             width=self.width,
             preview_phase=self.preview_phase,
@@ -282,6 +292,7 @@ class TeleopSession:
             missed=pacer.missed if pacer is not None else 0,
             ticks=pacer.ticks if pacer is not None else self.ticks,
             message=self.message,
+            guidance=guidance(self.situation()),
         )
 
 
@@ -326,7 +337,7 @@ def _drive(
     ends."""
     if keys:
         print(KEY_HELP if inputs.gamepad is None else GAMEPAD_HELP + "\n" + KEY_HELP)
-    print("status: t | state | phase level status | rtf | missed deadlines | hand | cmd | grip | correction")
+    print("status: t | state | grip | cmd | phase level status | rtf, missed deadlines | correction | hand")
     terminal = RawTerminal() if keys else None
     try:
         if terminal is not None:
@@ -428,6 +439,7 @@ def _loop(session: TeleopSession, inputs: Inputs, live: object | None, duration:
     poll_every = max(1, round(INPUT_PERIOD / session.period))
     next_status = next_view = 0.0
     out = sys.stdout
+    screen = StatusScreen(out)
     start = time.monotonic()
     pacer.start()
     try:
@@ -442,8 +454,7 @@ def _loop(session: TeleopSession, inputs: Inputs, live: object | None, duration:
             session.tick(intent)
             if now >= next_status:
                 next_status = now + STATUS_PERIOD
-                out.write("\r" + format_status(session.snapshot(pacer)) + "\x1b[K")
-                out.flush()
+                screen.draw(session.snapshot(pacer))
             if live is not None and now >= next_view:
                 next_view = now + VIEW_PERIOD
                 live.update(session.snapshot(pacer))  # type: ignore[attr-defined]
@@ -451,7 +462,7 @@ def _loop(session: TeleopSession, inputs: Inputs, live: object | None, duration:
     except SimulationError as error:
         out.write(f"\r\nsctqp teleop: the simulation failed: {error}\r\n")
         return 1
-    out.write("\r" + format_status(session.snapshot(pacer)) + "\x1b[K\r\n")
+    screen.draw(session.snapshot(pacer), final=True)
     share = 100.0 * pacer.missed / pacer.ticks if pacer.ticks else 0.0
     out.write(
         f"teleop: {pacer.elapsed:.1f} s, {pacer.ticks} ticks, "
