@@ -234,7 +234,8 @@ BAD_SKILL_FILES = {
     "demonstrations": rf"not a {SKILL_FORMAT} file, missing a format and format_version field",
     "other_format": rf"format 'sctqp-template', not a '{SKILL_FORMAT}' file",
     "other_version": (
-        rf"format version {SKILL_FORMAT_VERSION + 1}; this sctqp reads versions 1, {SKILL_FORMAT_VERSION}"
+        rf"format version {SKILL_FORMAT_VERSION + 1}; this sctqp reads versions "
+        rf"{', '.join(str(v) for v in SKILL_FORMAT_VERSIONS_READ)}"
     ),
     "missing_member": r"missing the arrays of a sctqp-skill file \(reference_means\)",
     "pickled": r"array 'name': holds Python objects",
@@ -525,7 +526,7 @@ def test_round_trip_keeps_the_orientation(oriented_skill: Skill, tmp_path: Path)
 
 
 def test_version_1_files_without_orientation_still_load(corrected_skill: Skill, tmp_path: Path) -> None:
-    assert SKILL_FORMAT_VERSIONS_READ == (1, 2)
+    assert SKILL_FORMAT_VERSIONS_READ == (1, 2, 3)
     current = save_skill(corrected_skill, tmp_path / "v2.npz")
     old = _rewrite(current, tmp_path / "v1.npz", format_version=np.array([1]))
     loaded = load_skill(old)

@@ -10,10 +10,11 @@ File formats
 ------------
 CSV (``save_csv`` / ``load_csv``): one header line ``demo,t,x,y,z`` and one row per sample. ``demo`` is the
 demonstration's name (any text without commas); ``t`` is the time stamp in seconds (any origin, strictly
-increasing within a demonstration); ``x, y, z`` are positions in metres in the robot base frame. Rows of one
-demonstration need not be contiguous: samples are grouped by name, in file order, and the demonstrations
-appear in the order their names first occur. Blank lines and lines starting with ``#`` are ignored. Extra
-columns after ``z`` are ignored, so a recorder may log more (e.g. orientation).
+increasing within a demonstration); ``x, y, z`` are positions in metres in the robot base frame, or in the
+frame a comment line ``# frame: NAME`` before the header says (e.g. ``bottle``: :mod:`sctqp.demos.frames`).
+Rows of one demonstration need not be contiguous: samples are grouped by name, in file order, and the
+demonstrations appear in the order their names first occur. Blank lines and lines starting with ``#`` are
+ignored by the loader. Extra columns after ``z`` are ignored, so a recorder may log more (e.g. orientation).
 
 The file is UTF-8 text, with or without a byte-order mark (Excel's "CSV UTF-8").
 
@@ -65,6 +66,7 @@ from sctqp.demos.fileio import (
     read_head,
     read_npz_arrays,
 )
+from sctqp.demos.frames import frame_comment
 from sctqp.errors import InvalidDemonstrationError, InvalidFileError, InvalidParameterError
 
 CSV_HEADER: tuple[str, ...] = ("demo", "t", "x", "y", "z")
@@ -395,8 +397,13 @@ class DemonstrationSet(DemonstrationCollection[Demonstration]):
             names,
         )
 
-    def save_csv(self, path: str | os.PathLike[str], *, decimals: int | None = None) -> Path:
+    def save_csv(
+        self, path: str | os.PathLike[str], *, decimals: int | None = None, frame: str | None = None
+    ) -> Path:
         """Write the set as UTF-8 CSV with columns demo,t,x,y,z (layout in the module docstring).
+
+        ``frame``: the frame the positions are in ("world", "bottle"...: :mod:`sctqp.demos.frames`), written
+        as a first line ``# frame: NAME`` (:func:`~sctqp.demos.frames.read_csv_frame`); None writes none.
 
         ``decimals=None`` writes the shortest text that reads back to the same float64 (exact round trip);
         an integer writes that many digits after the point (e.g. 7: 0.1 um, 0.1 us), giving smaller files.
@@ -405,6 +412,7 @@ class DemonstrationSet(DemonstrationCollection[Demonstration]):
         InvalidFileError when the path is a directory or cannot be written.
         """
         target = checked_path(path)
+        comment = "" if frame is None else frame_comment(frame)
         for d in self._demos:
             name = d.name
             if (
@@ -432,7 +440,7 @@ class DemonstrationSet(DemonstrationCollection[Demonstration]):
                 return format(float(v), spec)
 
         with open_for_writing(target, "CSV", binary=False) as f:
-            f.write(",".join(CSV_HEADER) + "\n")
+            f.write(comment + ",".join(CSV_HEADER) + "\n")
             for d in self._demos:
                 for t, p in zip(d.times.tolist(), d.positions.tolist(), strict=True):
                     f.write(f"{d.name},{fmt(t)},{fmt(p[0])},{fmt(p[1])},{fmt(p[2])}\n")

@@ -1,10 +1,11 @@
 """Skill files: a versioned, pickle-free NPZ archive of a :class:`~sctqp.skills.Skill`.
 
-Format ``sctqp-skill`` version 2 (members are plain numeric or string ``.npy`` arrays, read with
+Format ``sctqp-skill`` version 3 (members are plain numeric or string ``.npy`` arrays, read with
 ``allow_pickle=False`` semantics by :func:`sctqp.demos.fileio.read_npz_arrays`):
 
-- ``format`` (1,) str "sctqp-skill"; ``format_version`` (1,) int64 = 2; ``name`` (1,) str;
-  ``n_sections`` (1,) int64; ``confidence`` (1,) float64;
+- ``format`` (1,) str "sctqp-skill"; ``format_version`` (1,) int64 = 3; ``name`` (1,) str;
+  ``frame`` (1,) str, the frame the positions are in ("world" or an object's name, e.g. "bottle":
+  :attr:`Skill.frame`); ``n_sections`` (1,) int64; ``confidence`` (1,) float64;
 - ``kmp_hyperparameters`` (6,) float64: length_scale, covariance_length_scale, regularization,
   covariance_regularization, correction_speed, covariance_scale; ``kmp_covariance_calibrated`` (1,) int64
   (1: the scale was calibrated at construction, and is recomputed on load);
@@ -21,8 +22,10 @@ Format ``sctqp-skill`` version 2 (members are plain numeric or string ``.npy`` a
   its tangent KMP's reference ``orientation_reference_phases`` (M,), ``orientation_reference_means``
   (M, 3) rad, ``orientation_reference_covariances`` (M, 3, 3) rad^2.
 
-Version 1 (no orientation members) is read as well; version 2 is written, so that an older reader refuses
-a file with orientation instead of dropping it.
+Versions 1 (no orientation members) and 2 (no ``frame``) are read as well, as skills in the frame
+:func:`load_skill` is told (default "world"); version 3 is written, so that an older reader refuses a file
+with orientation, or in an object's frame, instead of dropping it (and running an object-frame skill as if it
+were in the world).
 
 Loading rebuilds the KMP from the reference and hyper-parameters (deterministic), recomputes the correction
 columns from the stored profiles and restores the stored weight shift, so the predictions (mean, covariance,
@@ -47,6 +50,7 @@ from sctqp.demos.fileio import (
     open_for_writing,
     read_npz_arrays,
 )
+from sctqp.demos.frames import WORLD_FRAME, check_frame
 from sctqp.errors import InvalidFileError, InvalidParameterError, SctqpError
 from sctqp.skills.skill import Skill
 
@@ -57,10 +61,10 @@ __all__ = ["SKILL_FORMAT", "SKILL_FORMAT_VERSION", "SKILL_FORMAT_VERSIONS_READ",
 
 SKILL_FORMAT = "sctqp-skill"
 """The ``format`` field of a skill file."""
-SKILL_FORMAT_VERSION = 2
+SKILL_FORMAT_VERSION = 3
 """The ``format_version`` this code writes (it reads this and the versions in SKILL_FORMAT_VERSIONS_READ)."""
-SKILL_FORMAT_VERSIONS_READ = (1, 2)
-"""The ``format_version`` values this code reads (1: without orientation)."""
+SKILL_FORMAT_VERSIONS_READ = (1, 2, 3)
+"""The ``format_version`` values this code reads (1: without orientation; 1 and 2: without a frame)."""
 
 _MAX_POINTS = 4096
 _MAX_CORRECTIONS = 10_000
@@ -90,6 +94,7 @@ _BODY = {
     "correction_active": ArraySpec("iu", (1,), 1, 8, "an integer"),
     "correction_weight_shift": ArraySpec("f", (None, 3), _MAX_POINTS, 8, "reference points"),
 }
+_FRAME = {"frame": ArraySpec("U", (1,), 1, 4 * 64, "a frame name")}
 _ORIENTATION = {
     "orientation_reference_quaternion": ArraySpec("f", (4,), 4, 8, "a quaternion"),
     "orientation_tool_axis": ArraySpec("f", (3,), 3, 8, "a 3-D axis"),
@@ -156,6 +161,7 @@ def save_skill(skill: Skill, path: str | os.PathLike[str]) -> Path:
         "format": np.array([SKILL_FORMAT]),
         "format_version": np.array([SKILL_FORMAT_VERSION], dtype=np.int64),
         "name": np.array([skill.name]),
+        "frame": np.array([skill.frame]),
         "n_sections": np.array([skill.n_sections], dtype=np.int64),
         "confidence": np.array([skill.confidence]),
         "kmp_hyperparameters": _hyperparameters(kmp),
@@ -220,8 +226,11 @@ def _member_names(path: Path, where: str) -> set[str]:
         raise InvalidFileError(f"{where}: corrupt or truncated zip archive ({error})") from None
 
 
-def load_skill(path: str | os.PathLike[str]) -> Skill:
+def load_skill(path: str | os.PathLike[str], *, frame: str | None = None) -> Skill:
     """Read a skill written by :func:`save_skill` (never unpickles; every size checked before reading).
+
+    ``frame``: the frame of a version 1 or 2 file, which does not say (None: "world"); a version 3 file's
+    skill is in the frame the file says, and a different ``frame`` is refused.
 
     Raises:
         InvalidFileError: one line naming the file and the problem: missing, a directory, empty, not a zip,
@@ -230,6 +239,8 @@ def load_skill(path: str | os.PathLike[str]) -> Skill:
     """
     target = checked_path(path)
     where = describe_path(target)
+    if frame is not None:
+        check_frame(frame, "load_skill's frame")
     header = read_npz_arrays_as(target, where, _HEADER, "a format and format_version field")
     name = str(header["format"][0])
     if name != SKILL_FORMAT:
@@ -243,12 +254,27 @@ def load_skill(path: str | os.PathLike[str]) -> Skill:
     data = read_npz_arrays_as(target, where, _BODY, f"the arrays of a {SKILL_FORMAT} file")
     if version >= 2 and any(name in _ORIENTATION for name in _member_names(target, where)):
         data |= read_npz_arrays_as(target, where, _ORIENTATION, "part of the orientation arrays")
+    skill_frame = frame or WORLD_FRAME
+    if version >= 3:
+        skill_frame = _stored_frame(target, where, frame)
     try:
-        return _build(data, where)
+        return _build(data, where, skill_frame)
     except InvalidFileError:
         raise
     except SctqpError as error:
         raise InvalidFileError(f"{where}: holds values a skill cannot have ({error})") from None
+
+
+def _stored_frame(target: Path, where: str, expected: str | None) -> str:
+    """The frame a version 3 file says (checked; ``expected``, when given, must be it)."""
+    stored = str(read_npz_arrays_as(target, where, _FRAME, "the frame field")["frame"][0])
+    try:
+        check_frame(stored, "its frame")
+    except InvalidParameterError as error:
+        raise InvalidFileError(f"{where}: {error}") from None
+    if expected is not None and stored != expected:
+        raise InvalidFileError(f"{where}: a skill in the {stored!r} frame, not in the {expected!r} frame")
+    return stored
 
 
 def read_npz_arrays_as(
@@ -332,7 +358,7 @@ def _orientation(data: dict[str, np.ndarray], where: str) -> OrientationKMP:
     )
 
 
-def _build(data: dict[str, np.ndarray], where: str) -> Skill:
+def _build(data: dict[str, np.ndarray], where: str, frame: str) -> Skill:
     from sctqp.learning.corrections import CORRECTION_METHODS, BumpProfile
 
     phases = data["reference_phases"]
@@ -373,6 +399,7 @@ def _build(data: dict[str, np.ndarray], where: str) -> Skill:
         confidence=float(data["confidence"][0]),
         name=str(data["name"][0]),
         orientation=_orientation(data, where) if "orientation_tool_axis" in data else None,
+        frame=frame,
     )
     if count == 0:
         return skill

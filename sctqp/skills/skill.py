@@ -12,6 +12,10 @@ demonstrations' orientations, exposed to the tick as :attr:`Skill.orientation`, 
 :class:`~sctqp.learning.orientation.OrientationTrack` (a
 :class:`sctqp.control.protocols.OrientationReference`) whose cone uses the skill's confidence.
 Corrections deform the position only.
+
+Frame: a skill records the frame its positions are in, :attr:`Skill.frame`: "world" (the robot's base
+frame: it runs as it is) or an object of the scene ("bottle": learned relative to the object, anchored where
+the object stands by :func:`sctqp.templates.anchor_skill`, which returns a world-frame skill).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from numpy.typing import ArrayLike
 
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet
+from sctqp.demos.frames import WORLD_FRAME, check_frame
 from sctqp.errors import InvalidParameterError, SctqpError
 from sctqp.learning import KMP
 from sctqp.learning.checks import integer, positive_number, real_number, unit_phase
@@ -81,6 +86,8 @@ class Skill:
         confidence: 2-D confidence level of the section ellipses, in (0, 1).
         name: a label for plots and logs.
         orientation: the learned orientation (:meth:`OrientationKMP.fit`), or None (position only).
+        frame: the frame the KMP's positions are in: "world" (default) or an object's name, e.g. "bottle"
+            (:data:`sctqp.demos.frames.FRAME_RULE`).
 
     Attributes:
         cylinder: the current cylinder (adapted by corrections).
@@ -89,6 +96,7 @@ class Skill:
             equally spaced).
         orientation_model: the OrientationKMP, or None.
         orientation: its OrientationTrack at ``confidence`` (what the tick reads), or None.
+        frame: the frame the positions (KMP, cylinder) are in.
     """
 
     def __init__(
@@ -99,6 +107,7 @@ class Skill:
         confidence: float = 0.95,
         name: str = "skill",
         orientation: OrientationKMP | None = None,
+        frame: str = WORLD_FRAME,
     ):
         if not isinstance(kmp, KMP):
             raise InvalidParameterError(f"kmp must be a KMP, got {type(kmp).__name__}")
@@ -114,6 +123,7 @@ class Skill:
             raise InvalidParameterError(
                 f"orientation must be an OrientationKMP or None, got {type(orientation).__name__}"
             )
+        self.frame = check_frame(frame, "the skill's frame")
         self.orientation_model = orientation
         self.orientation: OrientationTrack | None = (
             None if orientation is None else orientation.track(confidence=level)
@@ -140,6 +150,7 @@ class Skill:
         confidence: float = 0.95,
         name: str = "skill",
         orientations: OrientationDemonstrationSet | None = None,
+        frame: str = WORLD_FRAME,
         **kmp_kwargs: Any,
     ) -> Skill:
         """Fit GMM/GMR and a KMP on ``demos`` (see :meth:`KMP.fit`) and derive the cylinder.
@@ -151,7 +162,9 @@ class Skill:
         :meth:`OrientationDemonstrationSet.check_matches`), learned by :meth:`OrientationKMP.fit` with the
         same ``n_phases``, ``n_components`` and ``rng`` and its default settings (tool axis z, reference the
         Markley mean); for other settings pass ``orientation=OrientationKMP.fit(...)`` to the constructor.
+        ``frame``: the frame the demonstrations are in ("world", or an object's name such as "bottle").
         """
+        check_frame(frame, "the skill's frame")
         if orientations is not None:
             if not isinstance(demos, DemonstrationSet):
                 raise InvalidParameterError(f"demos must be a DemonstrationSet, got {type(demos).__name__}")
@@ -167,7 +180,9 @@ class Skill:
             if orientations is None
             else OrientationKMP.fit(orientations, rng=rng, n_phases=n_phases, n_components=n_components)
         )
-        return cls(kmp, n_sections=n_sections, confidence=confidence, name=name, orientation=orientation)
+        return cls(
+            kmp, n_sections=n_sections, confidence=confidence, name=name, orientation=orientation, frame=frame
+        )
 
     def __repr__(self) -> str:
         c = self.cylinder
@@ -176,6 +191,8 @@ class Skill:
         state = f"{corrections} correction(s)" + (f", #{active} active" if active is not None else "")
         if self.orientation is not None:
             state += ", with orientation"
+        if self.frame != WORLD_FRAME:
+            state += f", in the {self.frame!r} frame"
         start, goal = ("[" + ", ".join(f"{v:.3f}" for v in p) + "]" for p in (c.centers[0], c.centers[-1]))
         return (
             f"Skill(name={self.name!r}, KMP N={self.kmp.n_points} D={self.kmp.dim}, "

@@ -9,6 +9,7 @@ from typing import Literal
 
 import numpy as np
 
+from sctqp.demos.frames import WORLD_FRAME
 from sctqp.errors import InvalidParameterError
 from sctqp.learning import KMP, ReferenceDistribution
 from sctqp.skills import Skill
@@ -61,7 +62,8 @@ def anchor_skill(
     name: str | None = None,
     covariance_scale: float | Literal["calibrated"] = "calibrated",
 ) -> Skill:
-    """A skill learned in an object's frame, anchored at the object's pose (R, t) in the world.
+    """A skill learned in an object's frame, anchored at the object's pose (R, t) in the world: the skill
+    returned is in the "world" frame (:attr:`Skill.frame`), whatever the frame ``skill`` says.
 
     The KMP's reference distribution is moved by :func:`transform_reference` and a KMP with the same
     hyperparameters is built on it (``covariance_scale``: "calibrated", as :meth:`Skill.learn` does, is
@@ -91,4 +93,5 @@ def anchor_skill(
         confidence=skill.confidence,
         name=skill.name if name is None else checked_name("name", name),
         orientation=None if model is None else model.transformed(rotation),
+        frame=WORLD_FRAME,
     )

@@ -23,6 +23,7 @@ from sctqp.templates import anchor_skill
 
 __all__ = [
     "MANUAL_TUBE_SIGMA",
+    "PICK_FRAME",
     "PICK_SKILLS",
     "anchored_pick_skills",
     "fresh_skills",
@@ -34,6 +35,9 @@ __all__ = [
 ]
 
 PICK_SKILLS = ("approach", "descend", "lift")
+#: The frame of the pick's demonstrations and learned skills (origin at the bottle's base centre, world axes:
+#: :func:`sctqp.tasks.pick.objects.nominal_object_frames`).
+PICK_FRAME = "bottle"
 #: Standard deviation (m) of the manual fallback's tube (its sections are metres wide).
 MANUAL_TUBE_SIGMA = 2.5
 
@@ -59,8 +63,12 @@ def load_pick_orientations(skill: str) -> OrientationDemonstrationSet:
 
 
 def learn_pick_skills(rng: np.random.Generator, names: tuple[str, ...] = PICK_SKILLS) -> dict[str, Skill]:
-    """The pick skills ``names`` learned from the recorded demonstrations with ``rng`` (object frame)."""
-    return {name: Skill.learn(load_pick_demonstrations(name), rng=rng, name=name) for name in names}
+    """The pick skills ``names`` learned from the recorded demonstrations with ``rng`` (object frame: their
+    :attr:`Skill.frame` is "bottle")."""
+    return {
+        name: Skill.learn(load_pick_demonstrations(name), rng=rng, name=name, frame=PICK_FRAME)
+        for name in names
+    }
 
 
 @functools.lru_cache(maxsize=4)
@@ -84,6 +92,7 @@ def pick_skills(seed: int = 0, *, with_orientation: bool = False) -> dict[str, S
             confidence=skill.confidence,
             name=name,
             orientation=OrientationKMP.fit(load_pick_orientations(name), rng=rng),
+            frame=skill.frame,
         )
         for name, skill in skills.items()
     }
@@ -112,6 +121,7 @@ def fresh_skills(skills: dict[str, Skill]) -> dict[str, Skill]:
             confidence=skill.confidence,
             name=name,
             orientation=skill.orientation_model,
+            frame=skill.frame,
         )
         for name, skill in skills.items()
     }
