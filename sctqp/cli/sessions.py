@@ -70,7 +70,8 @@ def teleop(
     """Drive the simulated arm live under shared control, from the keyboard, a gamepad or a key script.
 
     A skill file drives the task's template with it as the approach; a template file (sctqp.templates.files)
-    runs instead of the task's template, on its own skill files. The MuJoCo loop runs paced to the wall
+    runs instead of the task's template, on its own skill files; a skill in the bottle's frame (sctqp record,
+    sctqp learn) is anchored where the scene's bottle stands. The MuJoCo loop runs paced to the wall
     clock; a status line in the terminal shows the state, phase, level, status, real-time factor and missed
     deadlines; --view serves a live meshcat view (robot, table, bottle, tube, directrix, command arrow) from a
     server that ends with the session, however it ends.

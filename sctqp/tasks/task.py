@@ -16,9 +16,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from sctqp.demos.frames import WORLD_FRAME
 from sctqp.errors import InvalidParameterError
 from sctqp.skills import Skill
-from sctqp.templates import SharedControlTemplate
+from sctqp.templates import SharedControlTemplate, anchor_skill
 
 __all__ = ["MujocoScene", "Task", "TaskMonitor", "TaskOutcome", "TaskSetup", "TemplateOptions"]
 
@@ -111,6 +112,9 @@ class Task:
         template: ``template(skills, options) -> SharedControlTemplate`` on those skills.
         monitor: ``monitor(scene, setup) -> TaskMonitor``, made after :attr:`place`.
         start_skill: the skill whose start the arm begins at; start_phase: its phase there.
+        frames: ``frames() -> {name: (rotation (3, 3), origin (3,) m)}``, the object frames of the task's
+            scene at its nominal placement, where a skill in that frame is anchored (:meth:`anchored`);
+            skills in other frames than these and "world" do not fit the task.
     """
 
     name: str
@@ -124,6 +128,7 @@ class Task:
     monitor: Callable[[MujocoScene, TaskSetup], TaskMonitor]
     start_skill: str = "approach"
     start_phase: float = 0.02
+    frames: Callable[[], Mapping[str, tuple[np.ndarray, np.ndarray]]] = dict
 
     def __post_init__(self) -> None:
         if not (isinstance(self.name, str) and self.name):
@@ -136,6 +141,31 @@ class Task:
             raise InvalidParameterError(
                 f"task {self.name}: time_limit must be > 0 s, got {self.time_limit!r}"
             )
-        for part in ("sample", "place", "skills", "template", "monitor"):
+        for part in ("sample", "place", "skills", "template", "monitor", "frames"):
             if not callable(getattr(self, part)):
                 raise InvalidParameterError(f"task {self.name}: {part} must be callable")
+
+    def frame_names(self) -> tuple[str, ...]:
+        """The frames a skill may be in to run in this task: "world" and the scene's object frames."""
+        return (WORLD_FRAME, *self.frames())
+
+    def anchored(self, skill: Skill, where: str) -> Skill:
+        """``skill`` in the world: as it is when its :attr:`~sctqp.skills.Skill.frame` is "world", else
+        anchored (:func:`~sctqp.templates.anchor_skill`) where its object stands at the nominal placement.
+
+        Raises:
+            InvalidParameterError: a frame the task's scene does not have; one line starting with ``where``
+                (e.g. the skill file) naming the frame and the frames allowed.
+        """
+        if not isinstance(skill, Skill):
+            raise InvalidParameterError(f"{where}: must be a Skill, got {type(skill).__name__}")
+        if skill.frame == WORLD_FRAME:
+            return skill
+        frames = self.frames()
+        if skill.frame not in frames:
+            raise InvalidParameterError(
+                f"{where}: skill {skill.name!r:.60} is in the frame {skill.frame!r}, which the scene of task "
+                f"{self.name} does not have; allowed frames: {', '.join(self.frame_names())}"
+            )
+        rotation, origin = frames[skill.frame]
+        return anchor_skill(skill, rotation, origin)

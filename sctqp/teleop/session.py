@@ -67,7 +67,8 @@ def _file_template(
     loaded: LoadedTemplate, task: str, condition: str, approach: Skill | None
 ) -> tuple[dict[str, Skill], Callable[..., SharedControlTemplate]]:
     """The trial settings' ``skills`` (the task's start skill: the template's initial state's) and
-    ``template`` (a fresh template of the file on its own skills at each call) for a template file."""
+    ``template`` (a fresh template of the file on its own skills at each call) for a template file; a skill
+    in an object's frame is anchored where the object stands in the task's scene (:meth:`Task.anchored`)."""
     from sctqp.errors import InvalidParameterError
     from sctqp.tasks import get_task
     from sctqp.templates.files import build_template
@@ -77,9 +78,14 @@ def _file_template(
     if approach is not None:
         raise InvalidParameterError("give an approach skill or a template, not both")
     spec = loaded.spec
-    files = {state.skill: loaded.skills[state.name] for state in spec.states}
-    start = loaded.skills[spec.initial]
-    return {get_task(task).start_skill: start}, lambda skills, options: build_template(spec, files)
+    declared = get_task(task)
+    files: dict[str, Skill] = {}
+    for state in spec.states:
+        if state.skill not in files:
+            where = f"{loaded.path}: state {state.name!r} ({state.skill})"
+            files[state.skill] = declared.anchored(loaded.skills[state.name], where)
+    start = files[next(s.skill for s in spec.states if s.name == spec.initial)]
+    return {declared.start_skill: start}, lambda skills, options: build_template(spec, files)
 
 
 class TeleopSession:
@@ -92,7 +98,8 @@ class TeleopSession:
     state, reset, correction width, quit).
 
     Args:
-        approach: a world-frame approach skill replacing the task's (e.g. from a skill file), or None.
+        approach: an approach skill replacing the task's (e.g. from a skill file), or None; one in an
+            object's frame ("bottle") is anchored where the object stands in the task's scene.
         control_rate: Hz, a divisor of the 1 kHz physics rate. task: a declared task (default "T1").
         condition: "C1" (default: the person's gripper key closes the gripper; closing it in descend lifts),
             "C0", "C2" or "C3" (C3: the driving correction instead of the placed one).
@@ -101,7 +108,8 @@ class TeleopSession:
 
     Raises:
         InvalidParameterError: a control rate that does not divide the physics rate, an unknown task or
-            condition, a template with C0 (which runs none) or with an approach skill.
+            condition, a template with C0 (which runs none) or with an approach skill, a skill in a frame the
+            task's scene does not have.
     """
 
     def __init__(
@@ -113,7 +121,12 @@ class TeleopSession:
         condition: str = "C1",
         template: LoadedTemplate | None = None,
     ) -> None:
-        skills = None if approach is None else {"approach": approach}
+        skills = None
+        if approach is not None:
+            from sctqp.tasks import get_task
+
+            where = f"the approach skill {getattr(approach, 'name', '')!r:.60}"
+            skills = {"approach": get_task(task).anchored(approach, where)}
         make_template = None
         if template is not None:
             skills, make_template = _file_template(template, task, condition, approach)
@@ -418,7 +431,10 @@ def _make_session(source: Path, control_rate: float, condition: str) -> TeleopSe
         return TeleopSession(
             control_rate=control_rate, condition=condition, template=load_template_source(source)
         )
-    return TeleopSession(load_source(source), control_rate=control_rate, condition=condition)
+    from sctqp.tasks import get_task
+
+    skill = get_task("T1").anchored(load_source(source), str(source))  # the session's task; names the file
+    return TeleopSession(skill, control_rate=control_rate, condition=condition)
 
 
 def _loop(session: TeleopSession, inputs: Inputs, live: object | None, duration: float | None) -> int:

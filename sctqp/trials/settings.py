@@ -108,6 +108,11 @@ class TrialSettings:
         for name, skill in (self.skills or {}).items():
             if not isinstance(skill, Skill):
                 raise InvalidParameterError(f"skills[{name!r}] must be a Skill, got {type(skill).__name__}")
+            if skill.frame != "world":  # the trial runs skills as they are: in the world
+                raise InvalidParameterError(
+                    f"skills[{name!r}] is in the {skill.frame!r} frame; anchor it first "
+                    "(Task.anchored, sctqp.templates.anchor_skill)"
+                )
         if self.template is not None and not callable(self.template):
             raise InvalidParameterError(
                 "template must be a function (skills, options) -> template, got "

@@ -26,6 +26,7 @@ __all__ = [
     "bottle_base",
     "bottle_sizes",
     "bottle_tilt",
+    "nominal_object_frames",
     "place_bottle",
     "place_box",
 ]
@@ -50,6 +51,13 @@ BOX_HALF_SIZE = (0.035, 0.035, 0.25)
 def bottle_sizes() -> np.ndarray:
     """(3,) m, the bottle's extents as a person sees them (diameter, diameter, height)."""
     return np.array([2 * BOTTLE_RADIUS, 2 * BOTTLE_RADIUS, BOTTLE_HEIGHT])
+
+
+def nominal_object_frames() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The object frames of the bundled pick scene at its nominal placement: name -> (rotation (3, 3), origin
+    (3,) m) in the world; "bottle": world axes at :data:`BOTTLE_NOMINAL_BASE` (where a skill learned in the
+    bottle's frame is anchored when no trial places the bottle elsewhere)."""
+    return {"bottle": (np.eye(3), np.array(BOTTLE_NOMINAL_BASE, dtype=np.float64))}
 
 
 def place_bottle(scene: MujocoScene, base: np.ndarray, yaw: float = 0.0) -> None:

@@ -22,6 +22,7 @@ from sctqp.tasks.pick.objects import (
     bottle_base,
     bottle_sizes,
     bottle_tilt,
+    nominal_object_frames,
     place_bottle,
     place_box,
 )
@@ -205,6 +206,7 @@ TASKS = tuple(
         skills=anchored_skills,
         template=pick_template,
         monitor=PickMonitor,
+        frames=nominal_object_frames,
     )
     for name in PICK_TASKS
 )
