@@ -9,8 +9,8 @@ hand positions are expressed relative to the bottle's base (the object frame of
 bottle), ``descend`` (pre-grasp -> grasp), ``lift`` (grasp, gripper closed -> 20 cm up).
 
 Writes ``sctqp/tasks/pick/data/pick_{skill}.csv`` (DemonstrationSet CSV: demo,t,x,y,z, m in the object
-frame) and ``pick_{skill}_orientations.csv`` beside it (demo,t,qw,qx,qy,qz: the hand's orientation in the
-world).
+frame, which its first line ``# frame: bottle`` says: :data:`FRAME`) and ``pick_{skill}_orientations.csv``
+beside it (demo,t,qw,qx,qy,qz: the hand's orientation in the world).
 
 Run: ``python experiments/record_demonstrations.py [--out DIR] [--seed N] [--n-demos N]``.
 """
@@ -33,11 +33,16 @@ from sctqp.robot import RobotModel
 from sctqp.robot.ik import solve_position_ik
 from sctqp.sim import MujocoArm
 from sctqp.tasks.pick import BOTTLE_NOMINAL_BASE, GRASP_OFFSET, LIFT_HEIGHT, PREGRASP_OFFSET, place_bottle
+from sctqp.tasks.pick.skills import PICK_FRAME, PICK_SKILLS
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "sctqp" / "tasks" / "pick" / "data"
 SEED = 20261215
 N_DEMOS = 8
 RATE = 100.0  # Hz, teacher control and recording rate
+#: The frame the recorded positions are in: the bottle's (origin at its base centre, world axes).
+FRAME = PICK_FRAME
+#: The skills recorded, in this order.
+SKILLS = PICK_SKILLS
 
 
 def minimum_jerk(fraction: np.ndarray) -> np.ndarray:
@@ -150,7 +155,7 @@ def save(recorded: dict[str, tuple[DemonstrationSet, list[np.ndarray]]], out: Pa
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for skill, (demos, orientations) in recorded.items():
-        written.append(demos.save_csv(out / f"pick_{skill}.csv", decimals=7))
+        written.append(demos.save_csv(out / f"pick_{skill}.csv", decimals=7, frame=FRAME))
         path = out / f"pick_{skill}_orientations.csv"
         with path.open("w", encoding="utf-8") as handle:
             handle.write("demo,t,qw,qx,qy,qz\n")

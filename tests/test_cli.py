@@ -326,6 +326,7 @@ def test_record_drives_the_simulated_arm_and_writes_a_csv_learn_reads(tmp_path: 
     out = tmp_path / "rec" / "demos.csv"
     result = _run(["record", "--n-demos", "2", "--skill", "descend", "-o", out, "--seed", "3"])
     assert result.exit_code == 0, result.output
+    out = tmp_path / "rec" / "demos_descend.csv"  # the skill's name added to the file name
     demos = DemonstrationSet.load(out)
     assert len(demos) == 2 and demos.names == ["descend_00", "descend_01"]
     for demo in demos:
@@ -336,3 +337,4 @@ def test_record_drives_the_simulated_arm_and_writes_a_csv_learn_reads(tmp_path: 
         np.testing.assert_allclose(demo.positions[-1], GRASP_OFFSET, atol=0.01)
     result = _run(["learn", out, "-o", tmp_path / "descend.npz"])
     assert result.exit_code == 0, result.output
+    assert "in the bottle frame" in result.stdout  # the file's '# frame: bottle' line
