@@ -4,8 +4,10 @@
 :func:`sctqp.study.trial.run_trial`): it runs one control tick at a time from the person's
 :class:`~sctqp.teleop.keyboard.Intent` (no I/O, no clock: testable).
 :func:`run_teleop` wires it to the terminal, a gamepad, a key script or no device
-(:mod:`sctqp.teleop.inputs`), a :class:`~sctqp.teleop.pacing.Pacer`, the status line and the live meshcat view
-(its server a child that ends with this process); SIGTERM and SIGHUP end it through its finally blocks.
+(:mod:`sctqp.teleop.inputs`), a :class:`~sctqp.teleop.pacing.Pacer` at the rate this machine keeps
+(:mod:`sctqp.teleop.rate`: checked before the person gets the arm, lowered in one line when the asked one is
+not kept), the status line and the live meshcat view (its server a child that ends with this process);
+SIGTERM and SIGHUP end it through its finally blocks.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from sctqp.teleop.inputs import INPUT_DEVICES, SCRIPT_PREFIX, Inputs, argument_p
 from sctqp.teleop.keyboard import KEY_HELP, Intent, RawTerminal
 from sctqp.teleop.local_meshcat_server import LOCALHOST, is_loopback
 from sctqp.teleop.pacing import Pacer
+from sctqp.teleop.rate import LEAD, settle_rate
 from sctqp.teleop.sources import BUNDLED, check_source, is_template, load_source, load_template_source
 from sctqp.teleop.status_line import Snapshot, format_status
 from sctqp.trials.corrections import PlacedCorrection
@@ -134,6 +137,7 @@ class TeleopSession:
         self.template = self.trial.template
         self.gripper = self.trial.gripper
         self.period = settings.dt
+        self.requested_rate = float(control_rate)  # Hz asked for (the rate check may run a lower one)
         self.q_start = self.trial.world.q_start
         self.command = np.zeros(3)
         self.status = "-"
@@ -282,6 +286,8 @@ class TeleopSession:
             missed=pacer.missed if pacer is not None else 0,
             ticks=pacer.ticks if pacer is not None else self.ticks,
             message=self.message,
+            rate=1.0 / self.period,
+            requested_rate=self.requested_rate,
         )
 
 
@@ -401,6 +407,18 @@ def run_teleop(
         except SctqpError as error:
             return _fail(str(error))
         live = _open_view(session, host) if view else None
+        try:
+            session = settle_rate(
+                session,
+                live,
+                lambda rate: _make_session(Path(source), rate, condition),
+                view_period=VIEW_PERIOD,
+                switch_interval=VIEW_SWITCH_INTERVAL,
+            )
+        except SctqpError as error:
+            if live is not None:
+                live.close()  # type: ignore[attr-defined]
+            return _fail(str(error))
         return _drive(session, inputs, live, duration, keys)
     except (KeyboardInterrupt, _Terminated) as reason:
         print(end="\r\n", flush=True)  # off the status line
@@ -423,7 +441,7 @@ def _make_session(source: Path, control_rate: float, condition: str) -> TeleopSe
 
 def _loop(session: TeleopSession, inputs: Inputs, live: object | None, duration: float | None) -> int:
     """The paced loop; returns the exit code. The terminal may be in raw mode: lines end with \\r\\n."""
-    pacer = Pacer(1.0 / session.period)
+    pacer = Pacer(1.0 / session.period, lead=LEAD)
     intent = Intent(axes=np.zeros(3))
     poll_every = max(1, round(INPUT_PERIOD / session.period))
     next_status = next_view = 0.0
@@ -454,7 +472,7 @@ def _loop(session: TeleopSession, inputs: Inputs, live: object | None, duration:
     out.write("\r" + format_status(session.snapshot(pacer)) + "\x1b[K\r\n")
     share = 100.0 * pacer.missed / pacer.ticks if pacer.ticks else 0.0
     out.write(
-        f"teleop: {pacer.elapsed:.1f} s, {pacer.ticks} ticks, "
+        f"teleop: {pacer.elapsed:.1f} s, {pacer.ticks} ticks at {pacer.rate:g} Hz, "
         f"missed {pacer.missed} deadlines ({share:.1f} %), "
         f"worst {1e3 * pacer.worst_lateness:.1f} ms late, schedule dropped {pacer.dropped_time:.2f} s, "
         f"real-time factor {pacer.real_time_factor():.2f}\r\n"

@@ -18,7 +18,8 @@ class Snapshot:
     status: the tick's ControlStatus name; position: (3,) m, the hand; command: (3,) in [-1, 1] as sent by
     the person; gripper: "open" or "closed"; correction: "off", "placing" or "correcting"; width: m of path;
     preview_phase: the preview point's phase (NaN when off); real_time_factor: simulated / wall time;
-    missed, ticks: deadlines missed and ticks run; message: the last event ("" when none).
+    missed, ticks: deadlines missed and ticks run; message: the last event ("" when none); rate,
+    requested_rate: Hz the loop runs at and was asked for (the rate check may lower it; NaN: not known).
     """
 
     time: float
@@ -36,12 +37,21 @@ class Snapshot:
     missed: int
     ticks: int
     message: str = ""
+    rate: float = math.nan
+    requested_rate: float = math.nan
 
 
 def _axis_word(command: np.ndarray) -> str:
     names = ("x", "y", "z")
     words = [f"{'+' if value > 0 else '-'}{names[i]}" for i, value in enumerate(command) if abs(value) > 1e-9]
     return "".join(words) if words else "none"
+
+
+def _lowered(snapshot: Snapshot) -> str:
+    """E.g. " at 250 Hz" when the loop runs below the asked rate (the terminal said why), else ""."""
+    if snapshot.rate < snapshot.requested_rate:
+        return f" at {snapshot.rate:g} Hz"
+    return ""
 
 
 def format_status(snapshot: Snapshot, width: int = 160) -> str:
@@ -57,7 +67,7 @@ def format_status(snapshot: Snapshot, width: int = 160) -> str:
         s.state,
         f"phase {s.phase:4.2f} level {s.level:4.2f} {s.status}",
         f"rtf {s.real_time_factor:4.2f}",
-        f"missed {s.missed} ({share:.1f}%)",
+        f"missed {s.missed} ({share:.1f}%){_lowered(s)}",
         f"hand x {p[0]:+.3f} y {p[1]:+.3f} z {p[2]:+.3f} m",
         f"cmd {_axis_word(s.command)}",
         f"grip {s.gripper}",
