@@ -164,3 +164,144 @@ def test_the_live_teleoperation_view_shows_the_robot_tube_and_state_board(pages,
     assert changed.mean() > 0.10, changed.mean()
     assert robot.mean() > 0.02 and tube.mean() > 0.002, (robot.mean(), tube.mean())
     assert errors == [], errors
+
+
+def _screenshots_after(url: str, delays: list[float], folder: Path) -> list[np.ndarray]:
+    """Open ``url`` in headless Chromium now and screenshot it ``delays`` s after opening (DevTools protocol:
+    the live page's websocket is not governed by --virtual-time-budget); (HEIGHT, WIDTH, 3) uint8 each."""
+    import asyncio
+    import base64
+    import io
+    import json
+    import time
+    import urllib.request
+
+    from PIL import Image
+    from tornado.websocket import websocket_connect
+
+    profile = folder / "profile_devtools"
+    browser = subprocess.Popen(
+        [
+            str(CHROMIUM),
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--enable-unsafe-swiftshader",
+            "--use-angle=swiftshader",
+            f"--window-size={WIDTH},{HEIGHT}",
+            "--remote-debugging-port=0",
+            f"--user-data-dir={profile}",
+            "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
+            "about:blank",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        port_file = profile / "DevToolsActivePort"
+        deadline = time.monotonic() + 30.0
+        while not (port_file.is_file() and port_file.read_text().strip()):
+            assert time.monotonic() < deadline, "chromium did not open its DevTools port"
+            time.sleep(0.05)
+        port = int(port_file.read_text().split()[0])
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json", timeout=10) as answer:
+            page = next(t["webSocketDebuggerUrl"] for t in json.load(answer) if t["type"] == "page")
+
+        async def run() -> list[bytes]:
+            connection = await websocket_connect(page, max_message_size=1 << 28)
+            ids = iter(range(1, 10_000))
+
+            async def call(method: str, params: dict | None = None) -> dict:
+                ident = next(ids)
+                await connection.write_message(
+                    json.dumps({"id": ident, "method": method, "params": params or {}})
+                )
+                while True:
+                    reply = json.loads(await connection.read_message())
+                    if reply.get("id") == ident:
+                        return reply.get("result", {})
+
+            size = {"width": WIDTH, "height": HEIGHT, "deviceScaleFactor": 1, "mobile": False}
+            await call("Emulation.setDeviceMetricsOverride", size)
+            await call("Page.navigate", {"url": url})
+            opened = time.monotonic()
+            shots = []
+            for delay in delays:
+                await asyncio.sleep(max(0.0, opened + delay - time.monotonic()))
+                shots.append(
+                    base64.b64decode((await call("Page.captureScreenshot", {"format": "png"}))["data"])
+                )
+            connection.close()
+            return shots
+
+        pngs = asyncio.run(asyncio.wait_for(run(), 120.0))
+    finally:
+        browser.kill()
+        browser.wait(timeout=10)
+    images = [np.asarray(Image.open(io.BytesIO(png)).convert("RGB")) for png in pngs]
+    for i, image in enumerate(images):
+        Image.fromarray(image).save(folder / f"live_after_{delays[i]:g}s.png")
+    return images
+
+
+@pytest.mark.slow
+def test_the_live_page_opened_as_its_url_is_printed_is_framed_on_the_arm_and_tube(
+    pages, tmp_path: Path
+) -> None:
+    # issue 18 item 7: a person opens the page as soon as `sctqp teleop` prints it; the first view must be
+    # the arm, the tube and the bottle large in the frame, not meshcat's default camera on a small robot
+    import os
+    import sys
+    import time
+
+    from sctqp.teleop.session import BUNDLED, load_source
+
+    skill = save_skill(load_source(BUNDLED), tmp_path / "approach.npz")
+    session = subprocess.Popen(
+        [sys.executable, "-m", "sctqp.cli", "teleop", str(skill), "--input", "none", "--duration", "60"],
+        cwd=Path(__file__).resolve().parents[1],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        text=True,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
+    try:
+        url = None
+        deadline = time.monotonic() + 120.0
+        assert session.stdout is not None
+        while url is None and time.monotonic() < deadline:  # readline: the session prints lines until then
+            line = session.stdout.readline()
+            assert line, "sctqp teleop ended before printing its live view's URL"
+            found = re.search(r"live view: (http://127\.0\.0\.1:\d+/static/)", line)
+            url = found.group(1) if found else None
+        assert url is not None
+        printed = time.monotonic()
+        first, later = _screenshots_after(url, [1.0, 4.0], tmp_path)
+        assert time.monotonic() - printed < 2.0 + 4.0 + 30.0  # opened within ~2 s (chromium's start)
+    finally:
+        session.terminate()
+        try:
+            session.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            session.kill()
+            session.wait(timeout=10)
+    empty, _, _ = pages["empty"]
+    for image in (first, later):
+        changed = np.abs(image.astype(int) - empty.astype(int)).max(axis=2) > 40
+        rgb = image.astype(int)
+        robot = (
+            changed & (rgb.min(axis=2) > 170) & (np.ptp(rgb, axis=2) < 30)
+        )  # the arm (and the white board)
+        tube = changed & (rgb[..., 2] > rgb[..., 0] + 60) & (rgb[..., 2] > rgb[..., 1] + 20)
+        bottle = changed & (rgb[..., 1] > rgb[..., 0] + 50) & (rgb[..., 1] > rgb[..., 2] + 30)
+        for name, mask, share, extent in (
+            ("robot", robot, 0.01, 0.25),  # meshcat's default camera: 0.05 % of the pixels, 8 % of the height
+            ("tube", tube, 0.005, 0.25),
+            ("bottle", bottle, 0.001, 0.15),
+        ):
+            ys, _ = np.nonzero(mask)
+            assert mask.mean() > share, (name, mask.mean())
+            assert np.ptp(ys) > extent * HEIGHT, (name, np.ptp(ys))  # large in the view, not a speck

@@ -120,6 +120,13 @@ class LiveView:
             raise
         self.scene = SkillScene(self.visualizer)
         arm = session.arm  # type: ignore[attr-defined]
+        # a browser gets the server's scene in the order it was built: the camera, the tube, the table and
+        # the bottle, the robot's meshes last (a software-rendering browser takes seconds over their
+        # materials), so the first view is framed on the arm, the tube and the bottle
+        cylinder = session.controller.cylinder  # type: ignore[attr-defined]
+        self._frame_camera(cylinder.centers, arm.ee_position())
+        self.scene.add_cylinder("active", cylinder, colour="blue", opacity=0.25)
+        self._drawn_version = session.cylinder_version  # type: ignore[attr-defined]
         self.scene.add_environment(arm.environment_geoms())
         path = str(find_model_file("panda/panda.xml"))
         model = pin.buildModelFromMJCF(path)
@@ -137,22 +144,9 @@ class LiveView:
         self.visualizer["command"]["head"].set_object(
             geometry.Cylinder(1.0, radiusTop=0.0, radiusBottom=0.016), arrow
         )
-        cylinder = session.controller.cylinder  # type: ignore[attr-defined]
-        # frame the robot's base, the hand, the tube, the bottle and the text board above them
-        points = np.vstack(
-            [
-                cylinder.centers,
-                arm.ee_position()[None, :],
-                [[0.6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.9]],
-            ]
-        )
-        centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
-        self._board_pose = self._board(np.array([centre[0], centre[1] + 0.75, centre[2] + 0.3]))
-        half_width = self._board_pose[:3, 0] * BOARD_SIZE[0] / 2.0
-        board_points = self._board_pose[:3, 3] + np.array([half_width, -half_width])
-        self.scene.frame(np.vstack([points, board_points]), direction=CAMERA_DIRECTION, margin=1.25)
         self._text: tuple[str, ...] = ()
-        self._drawn_version = -1
+        self._arrow_visible: bool | None = None
+        self._preview_shown = True
         self._last_tube = -math.inf
         self._last_text = -math.inf
         self._frame: _Frame | None = None
@@ -163,6 +157,21 @@ class LiveView:
         self.update(session.snapshot())  # type: ignore[attr-defined]
         self._thread = threading.Thread(target=self._run, name="sctqp-live-view", daemon=True)
         self._thread.start()
+
+    def _frame_camera(self, centers: np.ndarray, hand: np.ndarray) -> None:
+        """Aim the camera at the robot's base, the hand (3,) m, the tube's centres (N, 3) m, the bottle and
+        the text board above them (placed here, :attr:`_board_pose`)."""
+        points = np.vstack([centers, hand[None, :], [[0.6, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.9]]])
+        centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+        self._board_pose = self._board(np.array([centre[0], centre[1] + 0.75, centre[2] + 0.3]))
+        half_width = self._board_pose[:3, 0] * BOARD_SIZE[0] / 2.0
+        board_points = self._board_pose[:3, 3] + np.array([half_width, -half_width])
+        # the server replays its scene tree to a new browser top-level node by node in the order each was
+        # first sent: the camera's nodes before "/meshcat" (everything drawn), so a browser that is still
+        # compiling the robot's materials already looks from the right place
+        for node in ("/Cameras/default", "/Grid", "/Axes"):
+            self.visualizer[node].set_transform(np.eye(4))
+        self.scene.frame(np.vstack([points, board_points]), direction=CAMERA_DIRECTION, margin=1.25)
 
     @staticmethod
     def _board(position: np.ndarray) -> np.ndarray:
@@ -175,6 +184,12 @@ class LiveView:
         pose[:3, 2] = normal
         pose[:3, 3] = position
         return pose
+
+    def show(self, session: object) -> None:
+        """Show ``session`` from now on (a session of the same task rebuilt at another control rate)."""
+        self.session = session
+        self._drawn_version = -1  # its tube is drawn afresh
+        self.update(session.snapshot())  # type: ignore[attr-defined]
 
     def update(self, snapshot: Snapshot) -> None:
         """Hand the view the session's state now (cheap: copies; the thread draws it)."""
@@ -240,19 +255,28 @@ class LiveView:
                 )
             else:
                 self.visualizer["trajectories"].delete()
+        # the server keeps every property sent for a browser that connects later: send changes only
         if frame.preview is not None:
             self.scene.add_point("preview", frame.preview, radius=0.012, colour="red")
-        else:
+        elif self._preview_shown:
             self.visualizer["points"].delete()
+        self._preview_shown = frame.preview is not None
         arrow = arrow_transforms(snapshot.position, snapshot.command)
-        self.visualizer["command"].set_property("visible", arrow is not None)
+        if (arrow is not None) != self._arrow_visible:
+            self._arrow_visible = arrow is not None
+            self.visualizer["command"].set_property("visible", self._arrow_visible)
         if arrow is not None:
             self.visualizer["command"]["shaft"].set_transform(arrow[0])
             self.visualizer["command"]["head"].set_transform(arrow[1])
         text = (
             f"state {snapshot.state}   level {snapshot.level:.2f}   status {snapshot.status}",
             f"phase {snapshot.phase:.2f}   gripper {snapshot.gripper}   correction {snapshot.correction}",
-            f"real-time factor {snapshot.real_time_factor:.2f}   missed deadlines {snapshot.missed}",
+            f"real-time factor {snapshot.real_time_factor:.2f}   missed deadlines {snapshot.missed}"
+            + (
+                f" at {snapshot.rate:g} of {snapshot.requested_rate:g} Hz"
+                if snapshot.rate < snapshot.requested_rate
+                else ""
+            ),
         )
         if text != self._text and now - self._last_text >= 1.0 / TEXT_RATE:
             self._text = text
