@@ -156,7 +156,8 @@ def open_gamepad() -> GamepadInput:
         import evdev
     except ImportError:
         raise GamepadUnavailableError(
-            "no gamepad input: the Python package evdev is not installed (pip install evdev)"
+            "no gamepad input: the Python package evdev is not installed; install it with "
+            "pip install 'sctqp[gamepad]' (Linux; it builds with a C compiler and the kernel's input headers)"
         ) from None
     for path in evdev.list_devices():
         try:
