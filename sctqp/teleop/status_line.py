@@ -36,7 +36,8 @@ class Snapshot:
     the person; gripper: "open" or "closed"; correction: "off", "placing" or "correcting"; width: m of path;
     preview_phase: the preview point's phase (NaN when off); real_time_factor: simulated / wall time;
     missed, ticks: deadlines missed and ticks run; message: the last event ("" when none); guidance: what
-    the assistance does and what the person does next (:func:`sctqp.teleop.guidance.guidance`).
+    the assistance does and what the person does next (:func:`sctqp.teleop.guidance.guidance`); rate,
+    requested_rate: Hz the loop runs at and was asked for (the rate check may lower it; NaN: not known).
     """
 
     time: float
@@ -55,6 +56,8 @@ class Snapshot:
     ticks: int
     message: str = ""
     guidance: str = ""
+    rate: float = math.nan
+    requested_rate: float = math.nan
 
 
 def _axis_word(command: np.ndarray) -> str:
@@ -66,6 +69,13 @@ def _axis_word(command: np.ndarray) -> str:
 def _cut(text: str, width: int) -> str:
     """``text`` within ``width`` characters ("..." ends a cut one)."""
     return text if len(text) <= width else text[: max(width - 3, 0)] + "..."
+
+
+def _lowered(snapshot: Snapshot) -> str:
+    """E.g. " at 250 Hz" when the loop runs below the asked rate (the terminal said why), else ""."""
+    if snapshot.rate < snapshot.requested_rate:
+        return f" at {snapshot.rate:g} Hz"
+    return ""
 
 
 def format_status(snapshot: Snapshot, width: int = 160) -> str:
@@ -84,7 +94,7 @@ def format_status(snapshot: Snapshot, width: int = 160) -> str:
         (2, f"grip {s.gripper}"),
         (2, f"cmd {_axis_word(s.command)}"),
         (4, f"phase {s.phase:4.2f} level {s.level:4.2f} {s.status}"),
-        (0, f"rtf {s.real_time_factor:4.2f} missed {s.missed} ({share:.1f}%)"),
+        (0, f"rtf {s.real_time_factor:4.2f} missed {s.missed} ({share:.1f}%){_lowered(s)}"),
         (3 if s.correction != "off" else 5, f"corr {correction} w {s.width:.2f}"),
         (6, f"hand x {p[0]:+.3f} y {p[1]:+.3f} z {p[2]:+.3f} m"),
     ]
