@@ -309,7 +309,7 @@ def test_teleop_calls_the_live_session_or_says_it_is_missing(skill_npz: Path) ->
     if importlib.util.find_spec("sctqp.teleop") is None:
         _assert_one_line_error(_run(["teleop", skill_npz]), r"live teleoperation is not available")
     else:
-        from sctqp.teleop.session import run_teleop
+        from sctqp.teleop.run import run_teleop
 
         assert callable(run_teleop)  # the live session itself is tested in the teleop package's tests
 

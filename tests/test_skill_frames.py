@@ -276,7 +276,7 @@ def test_teleop_starts_the_hand_at_the_anchored_skill_and_drives_its_template(
 def test_teleop_refuses_a_skill_or_template_state_in_a_frame_the_task_lacks(
     bottle_skill: Skill, cup_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from sctqp.teleop.session import run_teleop
+    from sctqp.teleop.run import run_teleop
 
     assert run_teleop(cup_file, view=False, input_device="none", duration=0.1) == 2
     error = capsys.readouterr().err

@@ -309,7 +309,7 @@ def test_session_moves_the_arm_corrects_the_skill_and_steps_states(session) -> N
 
 
 def test_bad_arguments_give_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from sctqp.teleop.session import run_teleop
+    from sctqp.teleop.run import run_teleop
 
     cases = [
         (dict(input_device="mouse"), "--input must be one of keyboard, gamepad"),

@@ -172,7 +172,7 @@ def test_sctqp_teleop_checks_its_rate_and_runs_at_the_one_it_names() -> None:
 def test_gamepad_input_without_evdev_names_the_extra_in_one_line() -> None:
     program = (
         "import sys; sys.modules['evdev'] = None\n"  # import evdev now raises ImportError, as when absent
-        "from sctqp.teleop.session import BUNDLED, run_teleop\n"
+        "from sctqp.teleop.run import run_teleop\nfrom sctqp.teleop.session import BUNDLED\n"
         "sys.exit(run_teleop(BUNDLED, input_device='gamepad', view=False))\n"
     )
     result = subprocess.run(

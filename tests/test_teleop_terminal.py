@@ -136,7 +136,7 @@ def _bad_sources(tmp_path: Path) -> list[tuple[Path, str]]:
 def test_each_bad_source_gets_its_own_line_and_a_fifo_never_blocks(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from sctqp.teleop.session import run_teleop
+    from sctqp.teleop.run import run_teleop
 
     def run(source: Path, codes: list[int]) -> None:
         codes.append(run_teleop(source, view=False))
@@ -213,7 +213,7 @@ def test_a_template_file_drives_the_live_session_through_its_guards(pick_toml: P
 def test_a_template_with_c0_is_refused_in_one_line(
     pick_toml: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from sctqp.teleop.session import run_teleop
+    from sctqp.teleop.run import run_teleop
 
     assert run_teleop(pick_toml, view=False, condition="C0", input_device="none") == 2
     error = capsys.readouterr().err

@@ -110,7 +110,7 @@ def teleop(
 
         read_key_script(Path(input_device[len(SCRIPT_PREFIX) :]))  # a bad script: one line, exit 2
     try:
-        from sctqp.teleop.session import run_teleop
+        from sctqp.teleop.run import run_teleop
     except ImportError as error:
         _fail(f"live teleoperation is not available in this installation ({error})")
     code = run_teleop(

@@ -24,7 +24,7 @@ HOST_HELP = (
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse the arguments and run :func:`sctqp.teleop.session.run_teleop`; returns the exit code."""
+    """Parse the arguments and run :func:`sctqp.teleop.run.run_teleop`; returns the exit code."""
     parser = argparse.ArgumentParser(
         prog="python -m sctqp.teleop",
         description=(
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-view", action="store_true", help="do not serve the live meshcat view")
     parser.add_argument("--host", default="127.0.0.1", help=HOST_HELP)
     args = parser.parse_args(argv)
-    from sctqp.teleop.session import run_teleop
+    from sctqp.teleop.run import run_teleop
 
     return run_teleop(
         Path(args.source),

@@ -25,7 +25,7 @@ SCRIPT_PREFIX = "script:"
 
 
 def argument_problem(input_device: str, control_rate: float, duration: float | None, host: str) -> str | None:
-    """What is wrong with the arguments of :func:`~sctqp.teleop.session.run_teleop`, in one line (None:
+    """What is wrong with the arguments of :func:`~sctqp.teleop.run.run_teleop`, in one line (None:
     nothing)."""
     if input_device not in INPUT_DEVICES and not input_device.startswith(SCRIPT_PREFIX):
         return (
