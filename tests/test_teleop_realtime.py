@@ -7,12 +7,11 @@ from __future__ import annotations
 import asyncio
 import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import run_python
 
 from sctqp.teleop.pacing import Pacer
 from sctqp.teleop.rate import HEADROOM, LEAD, RateCheck, candidate_rates, check_rate, choose_rate
@@ -149,14 +148,8 @@ def test_the_missed_deadline_field_names_a_lowered_rate() -> None:
 
 # ---------------------------------------------------------------- the command line
 def test_sctqp_teleop_checks_its_rate_and_runs_at_the_one_it_names() -> None:
-    result = subprocess.run(
-        [sys.executable, "-m", "sctqp.teleop", "bundled", "--input", "none", "--no-view", "--duration", "1"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=ENV,
-        stdin=subprocess.DEVNULL,
+    result = run_python(
+        "-m", "sctqp.teleop", "bundled", "--input", "none", "--no-view", "--duration", "1", timeout=120
     )
     assert result.returncode == 0, result.stdout[-800:] + result.stderr
     out = result.stdout
@@ -175,15 +168,7 @@ def test_gamepad_input_without_evdev_names_the_extra_in_one_line() -> None:
         "from sctqp.teleop.run import run_teleop\nfrom sctqp.teleop.session import BUNDLED\n"
         "sys.exit(run_teleop(BUNDLED, input_device='gamepad', view=False))\n"
     )
-    result = subprocess.run(
-        [sys.executable, "-c", program],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=ENV,
-        stdin=subprocess.DEVNULL,
-    )
+    result = run_python("-c", program, timeout=60)
     assert result.returncode == 2, result.stderr
     assert "pip install 'sctqp[gamepad]'" in result.stderr
     assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr

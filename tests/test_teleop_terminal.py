@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
+from processes import run_python
 
 from sctqp.errors import InvalidFileError
 from sctqp.teleop.keyboard import Intent
@@ -153,15 +154,7 @@ def test_each_bad_source_gets_its_own_line_and_a_fifo_never_blocks(
 
 def test_the_cli_names_a_fifo_and_a_directory_without_blocking(tmp_path: Path) -> None:
     for source, message in _bad_sources(tmp_path)[:3]:
-        result = subprocess.run(
-            [sys.executable, "-m", "sctqp.cli", "teleop", str(source), "--no-view"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=60,
-            env=ENV,
-            stdin=subprocess.DEVNULL,
-        )
+        result = run_python("-m", "sctqp.cli", "teleop", str(source), "--no-view", timeout=60)
         assert result.returncode == 2
         assert message in result.stderr and str(source) in result.stderr
         assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
@@ -225,23 +218,8 @@ def test_sctqp_teleop_runs_a_template_file_from_a_key_script_without_a_terminal(
 ) -> None:
     script = tmp_path / "keys.txt"
     script.write_text("0.2 w 1.0   # forward along the approach\n1.6 q\n")
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sctqp.cli",
-            "teleop",
-            str(pick_toml),
-            "--input",
-            f"script:{script}",
-            "--no-view",
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=ENV,
-        stdin=subprocess.DEVNULL,
+    result = run_python(
+        "-m", "sctqp.cli", "teleop", str(pick_toml), "--input", f"script:{script}", "--no-view", timeout=120
     )
     assert result.returncode == 0, result.stdout[-500:] + result.stderr
     hands = [float(x) for x in re.findall(r"hand x ([-+]\d\.\d{3})", result.stdout)]
@@ -253,15 +231,7 @@ def test_sctqp_teleop_runs_a_template_file_from_a_key_script_without_a_terminal(
 # ---------------------------------------------------------------- no terminal, a background process group
 def test_keyboard_input_without_a_tty_says_so_in_one_line_and_exits_2() -> None:
     start = time.monotonic()
-    result = subprocess.run(
-        [sys.executable, "-m", "sctqp.teleop", "bundled", "--no-view"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=ENV,
-        stdin=subprocess.DEVNULL,
-    )
+    result = run_python("-m", "sctqp.teleop", "bundled", "--no-view", timeout=60)
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and "stdin is not a terminal" in result.stderr
     assert "--input none" in result.stderr and "script:FILE" in result.stderr
