@@ -130,9 +130,15 @@ def test_the_pick_template_file_matches_the_template_the_study_builds() -> None:
     from sctqp.tasks.pick import build_pick_states, pick_skills, pick_template_spec
 
     spec = pick_template_spec()
-    assert tomllib.loads(template_to_toml(spec)) == tomllib.loads(
-        (OLD_FILES / "pick" / "pick.toml").read_text()
+    # the file of 0.1.0, but for its time-outs: since 2026-12-22 they count only time the user pushes
+    # without progress (``stalled_for``, docs/decisions/0111-idle-time-is-not-failure.md)
+    old = (OLD_FILES / "pick" / "pick.toml").read_text()
+    old = old.replace("time_in_state = 9.0", "stalled_for = 9.0")
+    old = old.replace('"time-out: the user takes over"', '"no progress for a while: the user takes over"')
+    old = old.replace(
+        '"time-out with the object held: hold it"', '"no progress with the object held: hold it"'
     )
+    assert tomllib.loads(template_to_toml(spec)) == tomllib.loads(old)
     template = build_pick_states(pick_skills(0), user_gripper=False)
     assert template.state_names == [state.name for state in spec.states]
     for state, written in zip(template.states, spec.states, strict=True):

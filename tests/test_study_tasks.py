@@ -115,15 +115,36 @@ def test_perception_error_displaces_the_template_not_the_bottle() -> None:
 
 
 @pytest.mark.parametrize("command", [np.zeros(3), None])
-def test_a_user_that_does_nothing_is_handed_the_arm_by_the_time_out(command: np.ndarray | None) -> None:
+def test_a_user_that_does_nothing_is_waited_for(command: np.ndarray | None) -> None:
+    """Idle time is not failure: a person who reads, rests or pauses keeps the template (no hand-over)."""
     result = run_trial("T1", "C2", lambda view: UserOutput(command), seed=0, max_time=12.0)
     assert not result.success
     assert result.simulated_s == pytest.approx(12.0)
-    assert result.time_s == pytest.approx(12.0)
-    # approach times out into the manual fallback: no state lasted DEADLOCK_TIME
+    assert result.states == ["approach"] and result.fallbacks == 0 and result.final_state == "approach"
+    assert result.path_length < 0.001
+
+
+def test_a_user_that_pushes_without_progress_is_handed_the_arm_by_the_time_out() -> None:
+    """Pushing across the path (against the tube's wall) moves the approach's phase nowhere: after
+    STATE_TIMEOUT s of that the user gets the arm (manual), no state lasting DEADLOCK_TIME."""
+    sideways = np.array([0.0, 1.0, 0.0])
+    result = run_trial("T1", "C2", lambda view: UserOutput(sideways), seed=0, max_time=12.0)
     assert result.states == ["approach", "manual"] and result.fallbacks == 1
-    assert not result.deadlock and result.longest_state_s == pytest.approx(STATE_TIMEOUT, abs=0.02)
-    assert result.final_state == "manual" and result.path_length < 0.001
+    assert not result.deadlock and result.longest_state_s == pytest.approx(STATE_TIMEOUT, abs=0.05)
+    assert result.final_state == "manual"
+
+
+def test_pauses_do_not_feed_the_time_out() -> None:
+    """Pushing sideways 1 s, pausing 2 s, again and again: the 9 s of stalled pushing take at least 25 s
+    (more when a push first moves the phase); with a plain time-out they would take 9 s."""
+    sideways = np.array([0.0, 1.0, 0.0])
+
+    def pauses(view: PersonView) -> UserOutput:
+        return UserOutput(sideways if view.time % 3.0 < 1.0 else np.zeros(3))
+
+    result = run_trial("T1", "C2", pauses, seed=0, max_time=30.0)
+    assert result.states == ["approach", "manual"]
+    assert 3.0 * STATE_TIMEOUT - 2.0 <= result.longest_state_s < 30.0
 
 
 def test_after_the_last_state_the_arm_holds_whatever_the_user_pushes() -> None:

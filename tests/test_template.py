@@ -392,3 +392,31 @@ def test_pick_template_verifies_the_grasp_retries_then_falls_back() -> None:
         tick(holding=True)
     assert template.active.name == "lift"
     assert tick(holding=False) == "release"
+
+
+def test_stalled_time_counts_pushing_without_progress_only() -> None:
+    from sctqp.templates import stalled_for
+    from sctqp.templates.template import PROGRESS_PHASE
+
+    skill = Skill.learn(load_example_demonstrations(), rng=np.random.default_rng(0))
+    world = LinearVelocityMapping("world")
+    states = [
+        TemplateState("a", skill, world, [Transition("b", stalled_for(1.0), "stalled")]),
+        TemplateState("b", skill, world),
+    ]
+    here = np.zeros(3)
+    idle = SharedControlTemplate(states, "a")
+    for k in range(1, 500):  # 5 s without pushing: waited for
+        assert idle.update(0.01 * k, 0.1, 1.0, here, pushing=False) is None
+    moving = SharedControlTemplate(states, "a")
+    for k in range(1, 500):  # 5 s pushing with progress (the phase rises 2 x PROGRESS_PHASE a tick)
+        assert moving.update(0.01 * k, 2 * PROGRESS_PHASE * k, 1.0, here, pushing=True) is None
+    stuck = SharedControlTemplate(states, "a")
+    changes = [stuck.update(0.01 * k, 0.1, 1.0, here, pushing=True) for k in range(1, 200)]
+    fired = [k for k, change in enumerate(changes, start=1) if change is not None]
+    assert fired and 0.01 * fired[0] == pytest.approx(1.0 + 0.01, abs=0.011)  # 1 s after the first update
+    unknown = SharedControlTemplate(states, "a")  # a caller that cannot tell: every second counts
+    changes = [unknown.update(0.01 * k, 0.1, 1.0, here) for k in range(1, 200)]
+    assert any(change is not None for change in changes)
+    with pytest.raises(InvalidParameterError, match="seconds"):
+        stalled_for(-1.0)

@@ -19,6 +19,7 @@ from sctqp.templates.guards import (
     grasp_holds,
     near_end,
     phase_reached,
+    stalled_for,
     time_in_state,
     visits_at_least,
 )
@@ -48,6 +49,7 @@ __all__ = [
     "grasp_holds",
     "near_end",
     "phase_reached",
+    "stalled_for",
     "time_in_state",
     "transform_reference",
     "visits_at_least",

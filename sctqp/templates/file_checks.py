@@ -57,6 +57,7 @@ _GUARD_KEYS = (
     "phase_reached",
     "near_end",
     "time_in_state",
+    "stalled_for",
     "event",
     "grasp_holds",
     "visits_at_least",
@@ -84,6 +85,7 @@ _GUARD_NUMBERS = {
     "phase_reached": (0.0, 1.0, "a phase", True),
     "near_end": (0.0, MAX_NEAR_END, "m", False),
     "time_in_state": (0.0, MAX_STATE_TIME, "s", True),
+    "stalled_for": (0.0, MAX_STATE_TIME, "s", True),
 }
 # the TOML tokens that matter for bracket depth: string openers, comments, brackets
 _BRACKETS = re.compile(r"\"\"\"|'''|[\"'#\[\]{}]")

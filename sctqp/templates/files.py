@@ -21,9 +21,9 @@ Format ``sctqp-template`` version 1::
     guard = { any_of = [{ all_of = [{ phase_reached = 0.5 }, { near_end = 0.008 }] }, { event = "go" }] }
 
 A guard is a table with one key: ``phase_reached`` (phase in [0, 1]), ``near_end`` (m, to the end of the
-state's own skill), ``time_in_state`` (s), ``event`` (a name), ``grasp_holds`` (true or false: the grasp
-sensor's verdict), ``visits_at_least`` (``{ state = "release", count = 2 }``), ``all_of`` or ``any_of`` (a
-list of guards).
+state's own skill), ``time_in_state`` (s), ``stalled_for`` (s the user pushed without progress),
+``event`` (a name), ``grasp_holds`` (true or false: the grasp sensor's verdict), ``visits_at_least``
+(``{ state = "release", count = 2 }``), ``all_of`` or ``any_of`` (a list of guards).
 States that name the same skill file share one :class:`~sctqp.skills.Skill`. Reading uses :mod:`tomllib`
 (a UTF-8 byte-order mark is skipped); writing uses tomli-w.
 
@@ -75,6 +75,7 @@ from sctqp.templates.guards import (
     grasp_holds,
     near_end,
     phase_reached,
+    stalled_for,
     time_in_state,
     visits_at_least,
 )
@@ -370,6 +371,7 @@ def _guard(spec: Mapping[str, Any], skill: Skill) -> Guard:
     return {
         "phase_reached": phase_reached,
         "time_in_state": time_in_state,
+        "stalled_for": stalled_for,
         "event": event,
         "grasp_holds": grasp_holds,
     }[key](value)

@@ -26,6 +26,7 @@ __all__ = [
     "grasp_holds",
     "near_end",
     "phase_reached",
+    "stalled_for",
     "time_in_state",
     "visits_at_least",
 ]
@@ -39,7 +40,10 @@ class TemplateContext:
     the active state's cylinder; ee_position: (3,) m; events: names raised by the user or the task (e.g. a
     button press, "grasped") since the state was entered; holding: the grasp sensor (True: the closed gripper
     holds the object, False: it closed on nothing, None: no verdict, e.g. the gripper is open); visits: how
-    many times each state was entered since the template's reset (the initial state counts once).
+    many times each state was entered since the template's reset (the initial state counts once);
+    stalled_time: s the user has pushed in this state since its phase last progressed
+    (:data:`~sctqp.templates.template.PROGRESS_PHASE`); time spent not pushing does not count, so a person
+    who pauses, reads or rests is waited for (the whole time in the state when the caller cannot tell).
     """
 
     time: float
@@ -50,6 +54,7 @@ class TemplateContext:
     events: frozenset[str] = frozenset()
     holding: bool | None = None
     visits: Mapping[str, int] = field(default_factory=dict)
+    stalled_time: float = 0.0
 
 
 Guard = Callable[[TemplateContext], bool]
@@ -101,6 +106,15 @@ def time_in_state(seconds: float) -> Guard:
     if seconds < 0.0:
         raise InvalidParameterError(f"seconds must be >= 0, got {seconds!r}")
     return lambda context: context.time_in_state >= seconds
+
+
+def stalled_for(seconds: float) -> Guard:
+    """Guard: the user has pushed for at least ``seconds`` s in this state without the phase progressing
+    (:attr:`TemplateContext.stalled_time`): a time-out that idle time does not feed."""
+    seconds = checked_number("seconds", seconds)
+    if seconds < 0.0:
+        raise InvalidParameterError(f"seconds must be >= 0, got {seconds!r}")
+    return lambda context: context.stalled_time >= seconds
 
 
 def event(name: str) -> Guard:

@@ -21,7 +21,11 @@ from sctqp.errors import InvalidParameterError
 from sctqp.templates.guards import TemplateContext, checked_name, checked_number
 from sctqp.templates.states import GripperAction, TemplateController, TemplateState
 
-__all__ = ["SharedControlTemplate", "StateChange"]
+__all__ = ["PROGRESS_PHASE", "SharedControlTemplate", "StateChange"]
+
+#: The phase must rise this much above its best in the state to count as progress (it resets the stalled
+#: time; smaller rises, such as the jitter of an arm pushed against the tube's wall, do not).
+PROGRESS_PHASE = 1e-3
 
 
 @dataclass
@@ -85,6 +89,9 @@ class SharedControlTemplate:
         self.history: list[StateChange] = []
         self.active: TemplateState = by_name[initial]
         self.entered_at = 0.0
+        self._stalled = 0.0  # s pushed since the phase last progressed, in this state
+        self._best_phase = -math.inf
+        self._last_update = 0.0
         self.events: set[str] = set()
         self.visits: dict[str, int] = {}
         self._pending_gripper: GripperAction | None = None
@@ -94,6 +101,7 @@ class SharedControlTemplate:
         """Back to the initial state at ``time`` s; clears the events and the history."""
         self.active = self._by_name[self.initial]
         self.entered_at = checked_number("time", time)
+        self._restart_clocks(self.entered_at)
         self.events.clear()
         self.history.clear()
         self.visits = {self.initial: 1}
@@ -155,6 +163,7 @@ class SharedControlTemplate:
         change = StateChange(time, self.active.name, target, reason)
         self.active = self._by_name[target]
         self.entered_at = time
+        self._restart_clocks(time)
         self.events.clear()
         self.visits[target] = self.visits.get(target, 0) + 1
         self._pending_gripper = self.active.gripper
@@ -162,6 +171,26 @@ class SharedControlTemplate:
         if self._controller is not None:
             self._apply(self._controller)
         return change
+
+    def _restart_clocks(self, time: float) -> None:
+        self._stalled = 0.0
+        self._best_phase = -math.inf
+        self._last_update = time
+
+    def _stalled_time(self, time: float, phase: float, pushing: bool | None) -> float:
+        """The stalled time after this update: pushing time since the phase last rose by PROGRESS_PHASE
+        (every second counts when ``pushing`` is None: the caller cannot tell)."""
+        step = max(time - self._last_update, 0.0)
+        self._last_update = time
+        if pushing is None:
+            self._stalled += step
+            return self._stalled
+        if phase > self._best_phase + PROGRESS_PHASE or self._best_phase == -math.inf:
+            self._best_phase = phase
+            self._stalled = 0.0
+        elif pushing:
+            self._stalled += step
+        return self._stalled
 
     def go_to(self, time: float, target: str, reason: str) -> StateChange:
         """Switch to state ``target`` at ``time`` s because of ``reason`` (e.g. the user asked for the next
@@ -189,13 +218,16 @@ class SharedControlTemplate:
         ee_position: np.ndarray,
         *,
         holding: bool | None = None,
+        pushing: bool | None = None,
     ) -> StateChange | None:
         """Check the active state's transitions; on one that fires, switch state and return the change.
 
         Args:
             time: s; phase, margin: of the end-effector's section in the active cylinder; ee_position: (3,) m;
-            holding: the grasp sensor (:attr:`TemplateContext.holding`).
+            holding: the grasp sensor (:attr:`TemplateContext.holding`); pushing: the user commands motion
+            now (None: unknown, every second counts as stalled: :attr:`TemplateContext.stalled_time`).
         """
+        stalled = self._stalled_time(time, phase, pushing)
         context = TemplateContext(
             time=time,
             time_in_state=time - self.entered_at,
@@ -205,6 +237,7 @@ class SharedControlTemplate:
             events=frozenset(self.events),
             holding=holding,
             visits=self.visits,
+            stalled_time=stalled,
         )
         for transition in self.active.transitions:
             if transition.guard(context):
@@ -213,9 +246,10 @@ class SharedControlTemplate:
 
     def untimed_states(self, horizon: float) -> list[str]:
         """The states that time alone cannot leave within ``horizon`` s: no transition fires after ``horizon``
-        s in the state for some grasp verdict (None, True, False), with no event, phase 0, margin -inf and
-        the end effector far from everything. A well-built template lists only its final state (holding the
-        object) and states the user is in charge of (``user_gripper`` and not ``holds``)."""
+        s in the state for some grasp verdict (None, True, False), with no event, phase 0, margin -inf, the
+        end effector far from everything and the user pushing all that time without progress. A well-built
+        template lists only its final state (holding the object) and states the user is in charge of
+        (``user_gripper`` and not ``holds``)."""
         horizon = checked_number("horizon", horizon)
         stuck = []
         for state in self.states:
@@ -228,6 +262,7 @@ class SharedControlTemplate:
                     ee_position=np.full(3, 1e3),
                     holding=holding,
                     visits={name: 1 for name in self._by_name},
+                    stalled_time=horizon,
                 )
                 if not any(transition.guard(context) for transition in state.transitions):
                     stuck.append(state.name)

@@ -25,9 +25,13 @@ from sctqp.trials.settings import TrialSettings
 from sctqp.trials.view import PersonView, UserOutput
 from sctqp.trials.world import build_world
 
-__all__ = ["Trial", "User", "device_command"]
+__all__ = ["PUSH_FRESH", "PUSH_MINIMUM", "Trial", "User", "device_command"]
 
 User = Callable[[PersonView], UserOutput]
+#: The user pushes when its last sample is at most PUSH_FRESH s old (the mappings' staleness time-out) and
+#: longer than PUSH_MINIMUM (their deadzone, of a unit command).
+PUSH_FRESH = 0.1
+PUSH_MINIMUM = 0.05
 
 
 class Trial:
@@ -176,7 +180,7 @@ class Trial:
         phase = 0.0 if query is None else float(query.phase)
         margin = 1.0 if query is None else float(query.margin)
         holding = _holding(self.gripper, view.gripper_opening, self.monitor.grasp_opening)
-        change = template.update(t, phase, margin, position, holding=holding)
+        change = template.update(t, phase, margin, position, holding=holding, pushing=self.pushing(t))
         if change is not None:
             self.metrics.record_state(change.target, t)
             if self.correction is not None:  # a time-out while correcting: the correction stays applied
@@ -187,6 +191,15 @@ class Trial:
         elif action == "close":
             self.gripper.close()
         self.metrics.record_state_time(t)
+
+    def pushing(self, t: float) -> bool:
+        """The user commands motion at ``t`` s: a sample of the last :data:`PUSH_FRESH` s with a norm above
+        the mappings' deadzone (:data:`PUSH_MINIMUM`). Idle time (no push) never feeds a time-out."""
+        command = self.command
+        if t - self.command_time > PUSH_FRESH or type(command) is not np.ndarray or command.shape != (3,):
+            return False
+        norm = math.sqrt(float(command.dot(command)))
+        return math.isfinite(norm) and norm > PUSH_MINIMUM
 
     def _command_to_send(self, position: np.ndarray, t: float) -> tuple[object, float]:
         """The condition's command, unless the correction takes it or the template holds the arm."""

@@ -3,7 +3,8 @@ manual fallback; one description (:func:`pick_template_spec`, the template file'
 (:func:`build_pick_states`) and writes it (:func:`sctqp.templates.files.save_template`).
 
 Every goal guard has a fallback (:data:`FALLBACK_TIME`, :data:`FALLBACK_TOLERANCE`) and every moving state a
-time-out (:data:`STATE_TIMEOUT`) to ``manual`` (``lift``'s to ``hold``: the object is held); ``grasp`` waits
+time-out to ``manual`` after :data:`STATE_TIMEOUT` s of pushing without progress, a person who pauses being
+waited for (``lift``'s to ``hold``: the object is held); ``grasp`` waits
 :data:`CLOSE_TIME` and then lifts unless the grasp sensor says the gripper holds nothing (without a sensor,
 ``holding`` None, it lifts); then ``release`` opens the gripper and the template retries from ``approach``,
 at most :data:`GRASP_ATTEMPTS` grasps, then hands over to ``manual`` (a workspace-wide tube, the gripper on
@@ -50,7 +51,8 @@ FALLBACK_TOLERANCE = 0.02
 #: The gripper closes for this long (s) before the grasp sensor is read; release opens it for OPEN_TIME s.
 CLOSE_TIME = 0.8
 OPEN_TIME = 0.6
-#: A moving state (approach, descend, lift) hands over to the manual fallback after this long (s).
+#: A moving state (approach, descend, lift) hands over to the manual fallback after the user has pushed this
+#: long (s) without the state's phase progressing (``stalled_for``): idle time is not failure.
 STATE_TIMEOUT = 9.0
 #: Grasps tried before the manual fallback.
 GRASP_ATTEMPTS = 2
@@ -74,7 +76,9 @@ def _arrived() -> dict[str, Any]:
     }
 
 
-_TIMEOUT = TransitionSpec("manual", {"time_in_state": STATE_TIMEOUT}, "time-out: the user takes over")
+_TIMEOUT = TransitionSpec(
+    "manual", {"stalled_for": STATE_TIMEOUT}, "no progress for a while: the user takes over"
+)
 _LOST = TransitionSpec("release", {"grasp_holds": False}, "the gripper holds nothing")
 _OPENED = TransitionSpec("descend", {"event": "gripper_opened"}, "the user opened the gripper")
 _CLOSED = {"time_in_state": CLOSE_TIME}
@@ -112,7 +116,7 @@ def _holding_states(user_gripper: bool) -> tuple[StateSpec, ...]:
         *opened,
         _LOST,
         TransitionSpec("hold", _arrived(), "lifted"),
-        TransitionSpec("hold", {"time_in_state": STATE_TIMEOUT}, "time-out with the object held: hold it"),
+        TransitionSpec("hold", {"stalled_for": STATE_TIMEOUT}, "no progress with the object held: hold it"),
     )
     released = {"time_in_state": OPEN_TIME}
     retries = {"visits_at_least": {"state": "release", "count": GRASP_ATTEMPTS}}
