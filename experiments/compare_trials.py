@@ -49,6 +49,10 @@ def main() -> None:
     print("successes per task and condition (trials: old -> new):")
     for (task, condition), (n, a, b) in sorted(cells.items()):
         print(f"  {task} {condition}: {n}: {a} -> {b}")
+    for column in ("fallbacks", "deadlock"):
+        before = sum(int(float(old[k][column])) for k in keys)
+        after = sum(int(float(new[k][column])) for k in keys)
+        print(f"{column}, summed over the trials: {before} -> {after}")
     both = [k for k in keys if old[k]["success"] == new[k]["success"] == "1"]
     changes = [float(new[k]["time_s"]) - float(old[k]["time_s"]) for k in both]
     if changes:

@@ -121,7 +121,8 @@ def test_study_rows_are_the_recorded_ones(recorded: dict[str, str]) -> None:
     the trial pipeline reproduces them to the last digit (wall time aside). The restructuring into skills/,
     templates/, tasks/ and trials/ kept the rows of 8269c1a to the last digit; the velocity quantum
     (docs/decisions/0106-velocity-quantum.md) changed them in the last bits (13 of 14 outcomes unchanged, one
-    completion time 30 ms later), and these are its rows."""
+    completion time 30 ms later); the time-outs that count only stalled pushing
+    (docs/decisions/0111-idle-time-is-not-failure.md) changed three T3 rows; these are the rows since."""
     spec = TrialSpec(
         recorded["task"],
         recorded["condition"],
