@@ -209,3 +209,18 @@ def unwritable_folder(tmp_path: Path) -> Path:
     folder.mkdir()
     folder.chmod(0o500)
     return folder
+
+
+def rewrite_npz(source: Path, target: Path, **changes: object) -> Path:
+    """A copy of the NPZ archive ``source`` at ``target`` with members replaced (``name=array``) or removed
+    (``name=None``)."""
+    with np.load(source, allow_pickle=False) as archive:
+        arrays = {name: archive[name] for name in archive.files}
+    for name, value in changes.items():
+        if value is None:
+            arrays.pop(name)
+        else:
+            arrays[name] = value  # type: ignore[assignment]
+    with target.open("wb") as handle:
+        np.savez(handle, **arrays)
+    return target

@@ -9,13 +9,13 @@ sctqp.control.qp loads proxsuite's portable build instead.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import run_python
 
 from sctqp.control import qp as qp_module
 from sctqp.control.qp import TickQP
@@ -29,6 +29,14 @@ SPEC = TrialSpec("T1", "C0", "3axis", "moderate", 0, max_time=3.0)
 def _metrics(row: dict[str, str]) -> dict[str, str]:
     """The row without its wall-clock time (every other column is a result of the trial)."""
     return {key: value for key, value in row.items() if key != "wall_s"}
+
+
+def _printed_json(code: str, *args: str, **env: str | None) -> object:
+    """What ``python -c code ARGS`` prints last, as JSON, in a fresh process (``env``: variables set, or
+    removed with None); the process must succeed."""
+    done = run_python("-c", code, *args, timeout=300, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def _portable_build_loaded() -> bool:
@@ -90,17 +98,7 @@ def test_a_trial_repeats_bit_for_bit_in_one_process_and_in_a_fresh_one() -> None
         "import json, sys; from sctqp.study.runner import TrialSpec, run_spec; "
         f"print(json.dumps(run_spec(TrialSpec(*{json.dumps(list(SPEC.__dict__.values()))}))))"
     )
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=ROOT,
-        env=env,
-        timeout=300,
-    )
-    fresh = _metrics(json.loads(out.stdout.strip().splitlines()[-1]))
+    fresh = _metrics(_printed_json(code, OPENBLAS_NUM_THREADS="1"))
     assert fresh == first
     assert float(first["path_length"]) > 0.1 and float(first["effort"]) > 0.5  # the arm moved: a real check
 
@@ -151,18 +149,7 @@ def test_a_trial_does_not_depend_on_who_learned_the_shared_skills_first() -> Non
         f"{recorded['interface']!r}, {recorded['severity']!r}, {recorded['user_seed']}, "
         f"{recorded['perception_error']}, {recorded['max_time']})); row.pop('wall_s'); print(json.dumps(row))"
     )
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    env.pop("OPENBLAS_NUM_THREADS", None)
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=ROOT,
-        env=env,
-        timeout=300,
-    )
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == recorded
+    assert _printed_json(code, OPENBLAS_NUM_THREADS=None) == recorded
 
 
 @pytest.mark.slow
@@ -178,19 +165,10 @@ def test_a_trial_gives_the_same_row_whichever_proxsuite_build_is_loaded() -> Non
         "row = run_spec(TrialSpec('T1', 'C0', '3axis', 'moderate', 0, max_time=20.0)); row.pop('wall_s')\n"
         "print(json.dumps([qp.proxsuite.proxqp.dense.QP.__module__, row]))"
     )
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    answers = {}
-    for order in ("sctqp-first", "proxsuite-first"):
-        out = subprocess.run(
-            [sys.executable, "-c", code, order],
-            capture_output=True,
-            text=True,
-            check=True,
-            cwd=ROOT,
-            env=env,
-            timeout=300,
-        )
-        answers[order] = json.loads(out.stdout.strip().splitlines()[-1])
+    answers = {
+        order: _printed_json(code, order, OPENBLAS_NUM_THREADS="1")
+        for order in ("sctqp-first", "proxsuite-first")
+    }
     builds = {order: answer[0] for order, answer in answers.items()}
     assert "avx" not in builds["sctqp-first"], builds
     if "avx" not in builds["proxsuite-first"]:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hostile_files import rewrite_npz
 
 from sctqp.cylinder import GeneralizedCylinder
 from sctqp.demos import DemonstrationSet, OrientationDemonstrationSet, load_example_demonstrations
@@ -145,19 +146,6 @@ def test_reprs_say_what_the_objects_are(corrected_skill: Skill) -> None:
 # --- bad skill files ----------------------------------------------------------------------------------------
 
 
-def _rewrite(source: Path, target: Path, **changes: object) -> Path:
-    with np.load(source, allow_pickle=False) as archive:
-        arrays = {name: archive[name] for name in archive.files}
-    for name, value in changes.items():
-        if value is None:
-            arrays.pop(name)
-        else:
-            arrays[name] = value  # type: ignore[assignment]
-    with target.open("wb") as handle:
-        np.savez(handle, **arrays)
-    return target
-
-
 @pytest.fixture(scope="module")
 def skill_file(corrected_skill: Skill, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return save_skill(corrected_skill, tmp_path_factory.mktemp("skill") / "good.npz")
@@ -184,11 +172,11 @@ def _bad_skill_file(kind: str, good: Path, folder: Path) -> Path:
     elif kind == "demonstrations":
         load_example_demonstrations().save_npz(path)
     elif kind == "other_format":
-        _rewrite(good, path, format=np.array(["sctqp-template"]))
+        rewrite_npz(good, path, format=np.array(["sctqp-template"]))
     elif kind == "other_version":
-        _rewrite(good, path, format_version=np.array([SKILL_FORMAT_VERSION + 1]))
+        rewrite_npz(good, path, format_version=np.array([SKILL_FORMAT_VERSION + 1]))
     elif kind == "missing_member":
-        _rewrite(good, path, reference_means=None)
+        rewrite_npz(good, path, reference_means=None)
     elif kind == "pickled":
         with zipfile.ZipFile(good) as archive, zipfile.ZipFile(path, "w") as out:
             for info in archive.infolist():
@@ -203,22 +191,22 @@ def _bad_skill_file(kind: str, good: Path, folder: Path) -> Path:
         with np.load(good, allow_pickle=False) as archive:
             means = archive["reference_means"].copy()
         means[3, 1] = np.nan
-        _rewrite(good, path, reference_means=means)
+        rewrite_npz(good, path, reference_means=means)
     elif kind == "row_mismatch":
         with np.load(good, allow_pickle=False) as archive:
             means = archive["reference_means"][:-1].copy()
-        _rewrite(good, path, reference_means=means)
+        rewrite_npz(good, path, reference_means=means)
     elif kind == "tampered_corrections":
         with np.load(good, allow_pickle=False) as archive:
             amounts = archive["correction_amounts"] * 2.0
-        _rewrite(good, path, correction_amounts=amounts)
+        rewrite_npz(good, path, correction_amounts=amounts)
     elif kind == "bad_method":
-        _rewrite(good, path, correction_methods=np.array(["paper_eq2", "teleport"]))
+        rewrite_npz(good, path, correction_methods=np.array(["paper_eq2", "teleport"]))
     elif kind == "bad_hyperparameters":
         with np.load(good, allow_pickle=False) as archive:
             hyper = archive["kmp_hyperparameters"].copy()
         hyper[0] = -1.0
-        _rewrite(good, path, kmp_hyperparameters=hyper)
+        rewrite_npz(good, path, kmp_hyperparameters=hyper)
     else:
         raise AssertionError(kind)
     return path
@@ -528,7 +516,7 @@ def test_round_trip_keeps_the_orientation(oriented_skill: Skill, tmp_path: Path)
 def test_version_1_files_without_orientation_still_load(corrected_skill: Skill, tmp_path: Path) -> None:
     assert SKILL_FORMAT_VERSIONS_READ == (1, 2, 3)
     current = save_skill(corrected_skill, tmp_path / "v2.npz")
-    old = _rewrite(current, tmp_path / "v1.npz", format_version=np.array([1]))
+    old = rewrite_npz(current, tmp_path / "v1.npz", format_version=np.array([1]))
     loaded = load_skill(old)
     _assert_same_skill(corrected_skill, loaded)
     assert loaded.orientation is None and loaded.orientation_model is None
@@ -580,7 +568,7 @@ def test_bad_orientation_members_give_one_line_naming_the_file(
     if changes == "rows":
         with np.load(good, allow_pickle=False) as archive:
             changes = {"orientation_reference_means": archive["orientation_reference_means"][:-1].copy()}
-    path = _rewrite(good, tmp_path / f"{kind}.npz", **changes)
+    path = rewrite_npz(good, tmp_path / f"{kind}.npz", **changes)
     with pytest.raises(InvalidFileError) as caught:
         load_skill(path)
     message = str(caught.value)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hostile_files import rewrite_npz
 from typer.testing import CliRunner
 
 from sctqp.cli import app
@@ -40,19 +41,6 @@ def _one_line_error(result, pattern: str) -> str:
     assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
     assert re.search(pattern, lines[0]), lines[0]
     return lines[0]
-
-
-def _rewrite(source: Path, target: Path, **changes: object) -> Path:
-    with np.load(source, allow_pickle=False) as archive:
-        arrays = {name: archive[name] for name in archive.files}
-    for name, value in changes.items():
-        if value is None:
-            arrays.pop(name)
-        else:
-            arrays[name] = value  # type: ignore[assignment]
-    with target.open("wb") as handle:
-        np.savez(handle, **arrays)
-    return target
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +90,7 @@ def test_a_skill_saved_in_the_bottle_frame_reloads_with_its_frame(
 def test_version_2_files_load_in_the_world_frame_unless_told_otherwise(
     bottle_file: Path, folder: Path
 ) -> None:
-    old = _rewrite(bottle_file, folder / "v2.npz", format_version=np.array([2]), frame=None)
+    old = rewrite_npz(bottle_file, folder / "v2.npz", format_version=np.array([2]), frame=None)
     assert load_skill(old).frame == "world"
     assert load_skill(old, frame="bottle").frame == "bottle"
     for name in ("corrected_approach.npz", "lift_with_orientation.npz"):  # written by sctqp 0.1.0
@@ -120,7 +108,7 @@ def test_version_2_files_load_in_the_world_frame_unless_told_otherwise(
 def test_a_version_3_file_with_a_bad_frame_is_refused_in_one_line(
     bottle_file: Path, folder: Path, change: object, pattern: str
 ) -> None:
-    bad = _rewrite(bottle_file, folder / "bad_frame.npz", frame=change)
+    bad = rewrite_npz(bottle_file, folder / "bad_frame.npz", frame=change)
     with pytest.raises(InvalidFileError, match=pattern) as caught:
         load_skill(bad)
     assert str(caught.value).startswith(str(bad)) and "\n" not in str(caught.value)
