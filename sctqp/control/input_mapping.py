@@ -15,7 +15,11 @@ Command conditioning (all mappings; :class:`~sctqp.control.command_conditioning.
   (s) in the future, which then stays refused) ramps to zero the same way with ``InputStatus.CLOCK_FAULT``.
 
 Linear mapping frames: "world" (u in world axes), "tool" (u in the end-effector frame, rotated by R),
-"cylinder" (u[0] along the directrix tangent t(s), u[1:3] along the section basis columns B(s)).
+"cylinder" (u[0] along the directrix tangent t(s), u[1:3] along the section basis columns B(s)), "path"
+(u in world axes, but a command within ``path_angle`` degrees of the tangent t(s), or of -t(s), moves along
+the path at the command's speed: "forward" becomes progress along the skill, as per-state input mappings
+allow; between ``path_angle`` and ``path_angle + path_blend`` the motion turns back linearly in angle to the
+world direction, beyond it the command is the world one; without a tangent this tick, the world one).
 
 Orientation of the linear mapping: "hold" keeps the orientation captured at the first tick (or by
 ``reset_orientation``), "reference" follows ``reference_rotation`` (3, 3), "track" follows an
@@ -53,7 +57,7 @@ __all__ = [
     "rotation_log",  # moved to sctqp.control.rotations; re-exported here
 ]
 
-LinearFrame = Literal["world", "tool", "cylinder"]
+LinearFrame = Literal["world", "tool", "cylinder", "path"]
 OrientationMode = Literal["hold", "reference", "track", "free"]
 
 
@@ -78,9 +82,22 @@ class LinearVelocityMapping:
         reference_rotation: np.ndarray | None = None,
         orientation_reference: OrientationReference | None = None,
         orientation_feedforward: bool = True,
+        path_angle: float = 45.0,
+        path_blend: float = 30.0,
     ) -> None:
-        if frame not in ("world", "tool", "cylinder"):
-            raise InvalidParameterError(f"frame must be 'world', 'tool' or 'cylinder', got {frame!r}")
+        if frame not in ("world", "tool", "cylinder", "path"):
+            raise InvalidParameterError(f"frame must be 'world', 'tool', 'cylinder' or 'path', got {frame!r}")
+        for name, value in (("path_angle", path_angle), ("path_blend", path_blend)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InvalidParameterError(f"{name} must be a finite number of degrees, got {value!r}")
+        if not (0.0 <= path_angle and 0.0 < path_blend and path_angle + path_blend <= 90.0):
+            raise InvalidParameterError(
+                f"path_angle and path_blend must satisfy 0 <= path_angle, 0 < path_blend and "
+                f"path_angle + path_blend <= 90 degrees, got {path_angle} and {path_blend}"
+            )
+        #: The "path" frame's full-progress cone and blend (rad).
+        self.path_angle = math.radians(path_angle)
+        self.path_blend = math.radians(path_blend)
         if orientation not in ("hold", "reference", "track", "free"):
             raise InvalidParameterError(
                 f"orientation must be 'hold', 'reference', 'track' or 'free', got {orientation!r}"
@@ -206,8 +223,10 @@ class LinearVelocityMapping:
             return InputStatus.INVALID
         s = cond.max_speed
         u0, u1, u2 = u[0] * s, u[1] * s, u[2] * s
-        if self.frame == "world":
+        if self.frame == "world" or (self.frame == "path" and tangent is None):
             vx, vy, vz = u0, u1, u2
+        elif self.frame == "path":
+            vx, vy, vz = self._along_path(u0, u1, u2, tangent)
         elif self.frame == "tool":
             (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation.tolist()
             vx = r00 * u0 + r01 * u1 + r02 * u2
@@ -227,6 +246,23 @@ class LinearVelocityMapping:
         lf[1] = vy
         lf[2] = vz
         return InputStatus.OK
+
+    def _along_path(self, u0: float, u1: float, u2: float, tangent: np.ndarray) -> tuple[float, float, float]:
+        """The "path" frame: the world velocity (u0, u1, u2) m/s turned onto the unit tangent (3,) when it
+        points within the cone around +-t (see the module docstring)."""
+        speed = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        t0, t1, t2 = tangent.tolist()
+        length = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        if speed == 0.0 or not length > 0.0:
+            return u0, u1, u2
+        along = (u0 * t0 + u1 * t1 + u2 * t2) / (speed * length)
+        angle = math.acos(min(1.0, abs(along)))
+        weight = min(1.0, max(0.0, (self.path_angle + self.path_blend - angle) / self.path_blend))
+        if weight == 0.0:
+            return u0, u1, u2
+        progress = math.copysign(weight * speed / length, along)
+        keep = 1.0 - weight
+        return keep * u0 + progress * t0, keep * u1 + progress * t1, keep * u2 + progress * t2
 
     def _track(self, rotation: np.ndarray, phase: float, now: float, angular_out: np.ndarray) -> None:
         """The "track" mode: the reference's rotation at ``phase`` (the last finite one if NaN), plus the

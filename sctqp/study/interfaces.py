@@ -3,7 +3,8 @@
 An interface is called once per tick as ``interface(view, wanted) -> DeviceOutput`` where ``wanted`` is the
 intent's :class:`~sctqp.trials.view.UserOutput` (a world-frame direction (3,) in [-1, 1] and buttons). A
 2-axis device sends its two axes as ``[x, y, 0]``; the trial maps them by the joystick mode shown in the view
-("z" mode: the y axis means up/down), see :mod:`sctqp.trials.view`.
+("z" mode: the y axis means up/down), see :mod:`sctqp.trials.view`. A keyboard sends each axis as 0 or
++-1, through the live program's key handling.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ import numpy as np
 
 from sctqp.errors import InvalidParameterError
 from sctqp.study.impairments import as_float, check_rng, clip_unit
+from sctqp.trials.keys import KeyboardInput
 from sctqp.trials.view import PersonView, UserOutput
 
-__all__ = ["DeviceOutput", "ThreeAxisJoystick", "TwoAxisJoystick"]
+__all__ = ["DeviceOutput", "KeyboardInterface", "ThreeAxisJoystick", "TwoAxisJoystick"]
 
 _ZERO = np.zeros(3)
 
@@ -129,3 +131,134 @@ class TwoAxisJoystick:
         if mode == "xy":
             return DeviceOutput(np.array([command[0], command[1], 0.0]), wanted.buttons)
         return DeviceOutput(np.array([0.0, command[2], 0.0]), wanted.buttons)
+
+
+#: Axis keys of the keyboard by (axis, sign): the keys :data:`~sctqp.trials.keys.AXIS_KEYS` names first.
+_KEY_OF = {(0, 1): "w", (0, -1): "s", (1, 1): "a", (1, -1): "d", (2, 1): "r", (2, -1): "f"}
+
+
+class KeyboardInterface:
+    """A person at the keyboard of ``sctqp teleop``: each axis 0 or +-1 through the live program's own key
+    handling (:class:`~sctqp.trials.keys.KeyboardInput`), fed with the presses a terminal would report.
+
+    The person holds the key of each axis whose wanted value reaches ``press_at`` (kept while it stays above
+    ``release_at``), at most ``max_keys`` keys (1 or 2, drawn per person; a second key only for an axis at
+    least half as wanted as the first), the largest first, a held key kept until another axis is wanted twice
+    as much; pressing a new key takes a finger move drawn in
+    ``key_gap`` s, and a change of the displayed state a reading pause drawn in ``reading_pause`` s with no
+    key held. The terminal reports a new press at once and, after the keyboard's repeat delay (drawn in
+    ``repeat_delay`` s, per person), repeats only the key pressed last at ``repeat_rate`` Hz; a press of
+    another key (or the gripper's "g") ends the repeats of the one before, as terminals do, and the person,
+    seeing that axis stop, presses its key again. Motor impairments act on the wanted direction before it is
+    turned into keys (``motor_on_intent``).
+    """
+
+    n_axes = 3
+    mode_switches = 0
+    motor_on_intent = True
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        *,
+        press_at: float = 0.2,
+        release_at: float = 0.1,
+        key_gap: tuple[float, float] = (0.1, 0.3),
+        reading_pause: tuple[float, float] = (0.5, 2.0),
+        repeat_delay: tuple[float, float] = (0.25, 0.66),
+        repeat_rate: tuple[float, float] = (25.0, 33.0),
+    ) -> None:
+        check_rng(rng)
+        if not (0.0 < release_at <= press_at <= 1.0):
+            raise InvalidParameterError(
+                f"press_at and release_at must satisfy 0 < release_at <= press_at <= 1, got {press_at}, "
+                f"{release_at}"
+            )
+        for name, (low, high) in (
+            ("key_gap", key_gap),
+            ("reading_pause", reading_pause),
+            ("repeat_delay", repeat_delay),
+            ("repeat_rate", repeat_rate),
+        ):
+            if not (math.isfinite(low) and math.isfinite(high) and 0.0 <= low <= high):
+                raise InvalidParameterError(
+                    f"{name} must be (low, high) with 0 <= low <= high, got {(low, high)}"
+                )
+        if repeat_rate[0] <= 0.0:
+            raise InvalidParameterError(f"repeat_rate must be > 0 Hz, got {repeat_rate}")
+        self.rng = rng
+        self.press_at = float(press_at)
+        self.release_at = float(release_at)
+        self.key_gap = key_gap
+        self.reading_pause = reading_pause
+        self.max_keys = int(rng.integers(1, 3))
+        self.repeat_delay = float(rng.uniform(*repeat_delay))
+        self.repeat_period = 1.0 / float(rng.uniform(*repeat_rate))
+        self.keyboard = KeyboardInput()
+        self._held: dict[str, int] = {}  # key -> its axis, in press order
+        self._repeating: tuple[str, float] | None = None  # the key that repeats and its press time (s)
+        self._last_time = -math.inf
+        self._busy_until = -math.inf
+        self._state: str | None = None
+
+    def _wanted_keys(self, command: np.ndarray) -> list[tuple[str, int]]:
+        held_axes = {axis: key for key, axis in self._held.items()}
+        # a held key keeps its place until another axis is wanted twice as much (no dithering between keys)
+        order = sorted(range(3), key=lambda i: -abs(float(command[i])) * (2.0 if i in held_axes else 1.0))
+        largest = abs(float(command[order[0]]))
+        keys: list[tuple[str, int]] = []
+        for rank, axis in enumerate(order[: self.max_keys]):
+            value = float(command[axis])
+            key = _KEY_OF[(axis, 1 if value > 0.0 else -1)] if value != 0.0 else ""
+            threshold = self.release_at if held_axes.get(axis) == key else self.press_at
+            if abs(value) >= threshold and (rank == 0 or abs(value) >= 0.5 * largest):
+                keys.append((key, axis))
+        return keys
+
+    def _press(self, key: str, t: float) -> None:
+        self.keyboard.feed([key], t)
+        self._repeating = (key, t)
+
+    def _repeats(self, t: float) -> None:
+        """Feed the repeats of the repeating key in (last call, t]."""
+        if self._repeating is None:
+            return
+        key, pressed = self._repeating
+        first = pressed + self.repeat_delay
+        start = max(self._last_time, pressed)
+        k = 0 if start < first else math.floor((start - first) / self.repeat_period) + 1
+        while (when := first + k * self.repeat_period) <= t:
+            if when > start:
+                self.keyboard.feed([key], when)
+            k += 1
+
+    def __call__(self, view: PersonView, wanted: UserOutput) -> DeviceOutput:
+        t = as_float(view.time)
+        if not math.isfinite(t) or wanted.command is None:
+            return DeviceOutput(None, wanted.buttons, held=False)
+        self._repeats(t)
+        for key in [k for k in self._held if not self.keyboard.hold.held(k, t)]:
+            del self._held[key]  # its repeats stopped (another key was pressed): the person presses it again
+        if view.state is not None and view.state != self._state:
+            if self._state is not None:  # the screen changed: stop and read it
+                self._held.clear()
+                self._repeating = None
+                self._busy_until = t + float(self.rng.uniform(*self.reading_pause))
+            self._state = view.state
+        command = clip_unit(np.asarray(wanted.command, dtype=np.float64))
+        wanted_keys = self._wanted_keys(command) if np.isfinite(command).all() else []
+        for key in [k for k in self._held if (k, self._held[k]) not in wanted_keys]:
+            del self._held[key]  # the finger lifts: the terminal's repeats stop, the program notices later
+            if self._repeating is not None and self._repeating[0] == key:
+                self._repeating = None
+        if t >= self._busy_until:
+            for key, axis in wanted_keys:
+                if key not in self._held:
+                    self._held[key] = axis
+                    self._press(key, t)
+                    self._busy_until = t + float(self.rng.uniform(*self.key_gap))
+                    break
+        if wanted.buttons:  # a press of "g" (or another action key) ends the repeats of the held key
+            self._repeating = None
+        self._last_time = t
+        return DeviceOutput(self.keyboard.intent([], t).axes, wanted.buttons)

@@ -24,7 +24,7 @@ __all__ = ["figures"]
 
 
 def figures(rows: list[dict[str, str]], out: Path) -> list[Path]:
-    """Write success_vs_severity.png (every task variant, both interfaces) and distributions_<variant>.png
+    """Write success_vs_severity.png (every task variant and interface) and distributions_<variant>.png
     (time and effort per condition and severity) into ``out``; returns the paths."""
     import matplotlib
 
@@ -43,8 +43,11 @@ def figures(rows: list[dict[str, str]], out: Path) -> list[Path]:
     return written
 
 
+_INTERFACE_NAMES = {"3axis": "3-axis", "2axis": "2-axis", "keyboard": "keyboard"}
+
+
 def _panel_title(task: str, error: float, interface: str) -> str:
-    return f"{variant(task, error)}, {'3-axis' if interface == '3axis' else '2-axis'}"
+    return f"{variant(task, error)}, {_INTERFACE_NAMES.get(interface, interface)}"
 
 
 def _success_figure(

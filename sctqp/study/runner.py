@@ -57,9 +57,9 @@ TASK_CONDITIONS: dict[str, tuple[str, ...]] = {
     "T3": ("C0", "C2", "C3", "auto"),
 }
 SEVERITIES = ("none", "mild", "moderate", "severe")
-#: The trial's interface names (``run_trial``); the user model spells them "3-axis" / "2-axis".
-STUDY_INTERFACES = ("3axis", "2axis")
-_USER_INTERFACE = {"3axis": "3-axis", "2axis": "2-axis"}
+#: The trial's interface names (``run_trial``); the user model spells them "3-axis" / "2-axis" / "keyboard".
+STUDY_INTERFACES = ("3axis", "2axis", "keyboard")
+_USER_INTERFACE = {"3axis": "3-axis", "2axis": "2-axis", "keyboard": "keyboard"}
 QUICK_CONDITIONS = ("C0", "C2")
 QUICK_SEVERITIES = ("moderate", "severe")
 ENGINES = ("local", "ray")
@@ -69,7 +69,7 @@ _AUTOMATIC_GRIPPER = frozenset({"C2", "C3", "auto"})
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """One trial of the grid: task ("T1"-"T3"), condition, interface ("3axis"/"2axis"), severity,
+    """One trial of the grid: task ("T1"-"T3"), condition, interface ("3axis"/"2axis"/"keyboard"), severity,
     user_seed (seeds the user and the task placement), perception_error (m, T2), max_time (s)."""
 
     task: str
@@ -147,7 +147,7 @@ def study_grid(
 
 def quick_grid(users: int = 3, max_time: float = 60.0) -> list[TrialSpec]:
     """The smoke grid: T1, teleoperation (C0) and the full template (C2), moderate and severe impairment,
-    both interfaces, ``users`` users per cell."""
+    every interface, ``users`` users per cell."""
     return study_grid(
         users, tasks=("T1",), severities=QUICK_SEVERITIES, conditions=QUICK_CONDITIONS, max_time=max_time
     )

@@ -32,7 +32,7 @@ from sctqp.study.impairments import (
     clip_unit,
 )
 from sctqp.study.intent import DEFAULT_STATE_PHASES, PHASES, ObstacleAwarePickIntent, PickIntent
-from sctqp.study.interfaces import DeviceOutput, ThreeAxisJoystick, TwoAxisJoystick
+from sctqp.study.interfaces import DeviceOutput, KeyboardInterface, ThreeAxisJoystick, TwoAxisJoystick
 from sctqp.trials.view import PersonView, UserOutput
 
 __all__ = [
@@ -54,7 +54,7 @@ __all__ = [
 #: A user: what a person sees -> what the person does.
 User = Callable[[PersonView], UserOutput]
 
-INTERFACES = ("3-axis", "2-axis")
+INTERFACES = ("3-axis", "2-axis", "keyboard")
 TASK_KINDS = ("pick", "pick_obstacle")
 
 
@@ -76,7 +76,9 @@ class MotorFilter(Protocol):
 class SimulatedUser:
     """A composed user: ``perception`` (view -> view) -> ``intent`` (view -> wanted direction and buttons)
     -> ``interface`` (-> device axes) -> ``motor`` filters in order (while the hand is on the stick, with the
-    fatigue factor as intensity) -> ``delay``. Components are public; any may be replaced by outside models.
+    fatigue factor as intensity) -> ``delay``. An interface with ``motor_on_intent`` (a keyboard: its axes are
+    0 or +-1) takes the motor filters on the wanted direction instead, before it turns it into keys.
+    Components are public; any may be replaced by outside models.
     """
 
     def __init__(
@@ -112,16 +114,27 @@ class SimulatedUser:
         if math.isfinite(t):
             self._last_time = t if self._last_time is None else max(self._last_time, t)
         seen = self.perception(view) if self.perception is not None else view
-        device = self.interface(seen, self.intent(seen))
+        wanted = self.intent(seen)
+        on_intent = getattr(self.interface, "motor_on_intent", False)
+        if on_intent and wanted.command is not None:
+            moved = self._move(t, dt, wanted.command)
+            wanted = UserOutput(moved, wanted.buttons)
+        device = self.interface(seen, wanted)
         axes = device.axes
-        if axes is not None:
-            intensity = self.fatigue.factor(t) if self.fatigue is not None else 1.0
-            moved = np.asarray(axes, dtype=np.float64)
-            for motor_filter in self.motor:  # every filter steps every tick, so their clocks stay in step
-                moved = motor_filter(t, dt, moved, intensity)
-            axes = clip_unit(moved) if device.held else np.asarray(axes, dtype=np.float64)
+        if axes is not None and not on_intent:
+            moved = self._move(t, dt, axes)
+            axes = moved if device.held else np.asarray(axes, dtype=np.float64)
         output = UserOutput(axes, device.buttons)
         return self.delay(t, output) if self.delay is not None else output
+
+    def _move(self, t: float, dt: float, axes: object) -> np.ndarray:
+        """``axes`` (3,) through the motor filters (every filter steps every call, so their clocks stay in
+        step), clipped to [-1, 1]."""
+        intensity = self.fatigue.factor(t) if self.fatigue is not None else 1.0
+        moved = np.asarray(axes, dtype=np.float64)
+        for motor_filter in self.motor:
+            moved = motor_filter(t, dt, moved, intensity)
+        return clip_unit(moved)
 
 
 class SampledUser:
@@ -189,7 +202,13 @@ def make_user(
         if task_kind == "pick_obstacle"
         else PickIntent(fatigue=fatigue, automatic_gripper=automatic_gripper)
     )
-    device: Interface = TwoAxisJoystick(streams[0]) if interface == "2-axis" else ThreeAxisJoystick()
+    device: Interface = (
+        TwoAxisJoystick(streams[0])
+        if interface == "2-axis"
+        else KeyboardInterface(streams[0])
+        if interface == "keyboard"
+        else ThreeAxisJoystick()
+    )
     n_axes = device.n_axes
     return SimulatedUser(
         intent,

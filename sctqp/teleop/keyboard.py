@@ -1,9 +1,7 @@
-"""Keyboard input from a terminal: raw mode, non-blocking reads, hold-to-move with key-repeat handled.
+"""Keyboard input from a terminal: raw mode, non-blocking reads, key names from raw bytes, the key help.
 
-A terminal reports key presses, never releases: a held key arrives once, then (after the keyboard's repeat
-delay, typically 0.25-0.6 s) repeatedly at its repeat rate. :class:`KeyHold` treats a key as held while its
-repeats keep arriving: for ``initial_timeout`` s after the first press (covering the repeat delay), then for
-``repeat_timeout`` s after each repeat. Pressing the opposite key of an axis releases the first one.
+What the keys mean and how a held key is told from its repeats (:class:`KeyHold`, :class:`KeyboardInput`)
+live in :mod:`sctqp.trials.keys`, shared with the study's simulated keyboard user, and are re-exported here.
 """
 
 from __future__ import annotations
@@ -14,11 +12,9 @@ import os
 import select
 import sys
 import termios
-from dataclasses import dataclass, field
-
-import numpy as np
 
 from sctqp.errors import InvalidParameterError
+from sctqp.trials.keys import ACTION_KEYS, AXIS_KEYS, PREVIEW_KEYS, Intent, KeyboardInput, KeyHold
 
 __all__ = [
     "ACTION_KEYS",
@@ -33,35 +29,6 @@ __all__ = [
     "terminal_problem",
 ]
 
-#: Held keys that move the arm (or, while correcting, deform the skill): key -> (axis, sign), world frame.
-AXIS_KEYS: dict[str, tuple[int, float]] = {
-    "w": (0, 1.0),
-    "s": (0, -1.0),
-    "up": (0, 1.0),
-    "down": (0, -1.0),
-    "a": (1, 1.0),
-    "d": (1, -1.0),
-    "left": (1, 1.0),
-    "right": (1, -1.0),
-    "r": (2, 1.0),
-    "f": (2, -1.0),
-}
-#: Held keys that move the preview point along the skill: key -> sign of the phase change.
-PREVIEW_KEYS: dict[str, float] = {",": -1.0, ".": 1.0}
-#: Keys that trigger an action once per press (repeats of a held key are ignored).
-ACTION_KEYS: dict[str, str] = {
-    "g": "gripper",
-    "c": "correct",
-    "[": "narrower",
-    "]": "wider",
-    "b": "previous_state",
-    "n": "next_state",
-    "x": "reset",
-    " ": "stop",
-    "q": "quit",
-    "esc": "quit",
-    "ctrl-c": "quit",
-}
 KEY_HELP = (
     "keys: hold w/s or up/down = +x/-x (forward/back), a/d or left/right = +y/-y, r/f = +z/-z (up/down); "
     "space stop\n"
@@ -113,54 +80,6 @@ def parse_keys(data: bytes) -> list[str]:
             keys.append(byte.decode("ascii").lower())
         i += 1
     return keys
-
-
-@dataclass
-class KeyHold:
-    """Which keys count as held, from press reports alone (times in s on any monotonic clock).
-
-    A key is held from its first press for ``initial_timeout`` s; once it repeats (pressed again while
-    held), for ``repeat_timeout`` s after its last repeat. :meth:`press` returns True for a new press (not a
-    repeat), which action keys use to fire once per press.
-    """
-
-    initial_timeout: float = 0.55
-    repeat_timeout: float = 0.15
-    _last: dict[str, float] = field(default_factory=dict, init=False, repr=False)
-    _repeating: dict[str, bool] = field(default_factory=dict, init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        for name in ("initial_timeout", "repeat_timeout"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0.0:
-                raise InvalidParameterError(f"{name} must be a duration > 0 s, got {value!r}")
-
-    def press(self, key: str, now: float) -> bool:
-        """Report a press (or repeat) of ``key`` at ``now``; True when it is a new press."""
-        repeat = self.held(key, now)
-        self._repeating[key] = repeat
-        self._last[key] = now
-        return not repeat
-
-    def release(self, key: str) -> None:
-        """Forget ``key`` (e.g. its opposite was pressed, or "stop")."""
-        self._last.pop(key, None)
-        self._repeating.pop(key, None)
-
-    def release_all(self) -> None:
-        self._last.clear()
-        self._repeating.clear()
-
-    def held(self, key: str, now: float) -> bool:
-        """True while ``key`` counts as held at ``now``."""
-        last = self._last.get(key)
-        if last is None:
-            return False
-        timeout = self.repeat_timeout if self._repeating.get(key, False) else self.initial_timeout
-        return now - last <= timeout
-
-    def held_keys(self, now: float) -> list[str]:
-        return [key for key in self._last if self.held(key, now)]
 
 
 def terminal_problem(fd: int | None = None) -> str | None:
@@ -238,54 +157,3 @@ class RawTerminal:
                 break
             chunks.append(chunk)
         return b"".join(chunks)
-
-
-@dataclass
-class Intent:
-    """What the person asks for at a poll: axes (3,) in [-1, 1] (world x, y, z), preview in [-1, 1]
-    (phase direction of the preview point), and the actions triggered since the last poll, in order."""
-
-    axes: np.ndarray
-    preview: float = 0.0
-    actions: list[str] = field(default_factory=list)
-
-
-class KeyboardInput:
-    """Turns key reports into :class:`Intent`: held axis and preview keys, once-per-press action keys."""
-
-    def __init__(self, hold: KeyHold | None = None) -> None:
-        self.hold = hold if hold is not None else KeyHold()
-
-    def feed(self, keys: list[str], now: float) -> list[str]:
-        """Take the keys read at ``now`` (s); returns the actions of new presses, in order."""
-        actions = []
-        for key in keys:
-            new = self.hold.press(key, now)
-            if key in AXIS_KEYS:
-                axis, sign = AXIS_KEYS[key]
-                for other, (other_axis, other_sign) in AXIS_KEYS.items():
-                    if other_axis == axis and other_sign != sign:
-                        self.hold.release(other)
-            elif key in PREVIEW_KEYS:
-                for other in PREVIEW_KEYS:
-                    if other != key:
-                        self.hold.release(other)
-            elif key in ACTION_KEYS and new:
-                action = ACTION_KEYS[key]
-                if action == "stop":
-                    self.hold.release_all()
-                actions.append(action)
-        return actions
-
-    def intent(self, keys: list[str], now: float) -> Intent:
-        """The intent after the keys read at ``now``: the actions of new presses and the held axes."""
-        actions = self.feed(keys, now)
-        axes = np.zeros(3)
-        preview = 0.0
-        for key in self.hold.held_keys(now):
-            if key in AXIS_KEYS:
-                axis, sign = AXIS_KEYS[key]
-                axes[axis] = sign
-            elif key in PREVIEW_KEYS:
-                preview = PREVIEW_KEYS[key]
-        return Intent(axes=axes, preview=preview, actions=actions)

@@ -76,6 +76,8 @@ _MAPPING_NUMBERS: dict[str, dict[str, tuple[float, float, str, bool]]] = {
         "max_speed": (0.0, MAX_LINEAR_SPEED, "m/s", False),
         "max_angular_speed": (0.0, MAX_ANGULAR_SPEED, "rad/s", False),
         "orientation_gain": (0.0, MAX_ORIENTATION_GAIN, "1/s", True),
+        "path_angle": (0.0, 90.0, "degrees", True),
+        "path_blend": (0.0, 90.0, "degrees", False),
         **_COMMAND_NUMBERS,
     },
     "angular": {"max_speed": (0.0, MAX_ANGULAR_SPEED, "rad/s", False), **_COMMAND_NUMBERS},

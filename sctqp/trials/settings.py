@@ -2,8 +2,8 @@
 
 Conditions (:data:`CONDITIONS`, built by :mod:`sctqp.trials.conditions`): ``C0`` plain teleoperation, ``C1``
 the template with the user's gripper, ``C2`` the full template, ``C3`` C2 plus the correction mode, ``auto``
-the autonomous reference. Interfaces (:data:`INTERFACES`): a 3-axis joystick, or a 2-axis one with a mode
-switch between "xy" and "z".
+the autonomous reference. Interfaces (:data:`INTERFACES`): a 3-axis joystick, a 2-axis one with a mode
+switch between "xy" and "z", or the keyboard (each axis 0 or +-1).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from sctqp.templates import SharedControlTemplate
 __all__ = ["CAP_MARGIN", "CONDITIONS", "INTERFACES", "PHYSICS_RATE", "TrialSettings", "study_config"]
 
 CONDITIONS = ("C0", "C1", "C2", "C3", "auto")
-INTERFACES = ("3axis", "2axis")
+INTERFACES = ("3axis", "2axis", "keyboard")
 #: Hz, the bundled scenes' physics rate (a control rate divides it).
 PHYSICS_RATE = 1000.0
 #: The study's end-cap margin (m): the hand may come this close to a skill's goal plane (the default 2 mm
