@@ -265,7 +265,16 @@ def test_arrow_points_along_the_command_from_the_hand() -> None:
 def session():  # type: ignore[no-untyped-def]
     from sctqp.teleop.session import BUNDLED, TeleopSession, load_source
 
-    return TeleopSession(load_source(BUNDLED))
+    return TeleopSession(load_source(BUNDLED), condition="C1")  # the person's gripper key
+
+
+def test_a_live_session_runs_the_studys_full_template_by_default() -> None:
+    from sctqp.teleop.session import BUNDLED, TeleopSession, load_source
+
+    session = TeleopSession(load_source(BUNDLED), task="T3")
+    assert session.trial.settings.condition == "C2" and session.trial.settings.task == "T3"
+    assert "box" in session.trial.monitor.objects()
+    assert not session.template.active.user_gripper
 
 
 @pytest.mark.slow

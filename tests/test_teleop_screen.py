@@ -179,7 +179,7 @@ def test_a_scripted_pick_in_a_120_column_pane_shows_each_states_guidance_within_
     name = f"sctqp-screen-{uuid.uuid4().hex[:8]}"
     command = (
         f"cd {ROOT} && MUJOCO_GL=egl {sys.executable} -m sctqp.teleop bundled --input script:{script} "
-        "--no-view; echo EXIT=$?; sleep 60"
+        "--condition C1 --no-view; echo EXIT=$?; sleep 60"
     )
     subprocess.run(["tmux", "new-session", "-d", "-s", name, "-x", "120", "-y", "30", command], check=True)
     seen: dict[str, set[str]] = {}

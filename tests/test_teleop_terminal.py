@@ -224,7 +224,7 @@ def test_sctqp_teleop_runs_a_template_file_from_a_key_script_without_a_terminal(
     assert result.returncode == 0, result.stdout[-500:] + result.stderr
     hands = [float(x) for x in re.findall(r"hand x ([-+]\d\.\d{3})", result.stdout)]
     assert len(hands) >= 2 and hands[-1] > hands[0] + 0.02  # w held for 1 s moved the hand forward
-    assert "approach" in result.stdout and "outcome: T1 (C1)" in result.stdout
+    assert "approach" in result.stdout and "outcome: T1 (C2)" in result.stdout
     assert "keys: hold" not in result.stdout  # no key map: the terminal is not read
 
 

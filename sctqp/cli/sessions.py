@@ -53,7 +53,13 @@ def teleop(
             "and scripts never touch the terminal",
         ),
     ] = "keyboard",
-    rate: Annotated[float, typer.Option(help="control rate in Hz, 100 to 2000")] = 1000.0,
+    rate: Annotated[
+        float,
+        typer.Option(
+            help="control rate in Hz, a divisor of the 1000 Hz physics rate (1000, 500, 250, 200, 125, 100); "
+            "on a loaded machine the session lowers it by itself"
+        ),
+    ] = 1000.0,
     live_view: Annotated[bool, typer.Option("--view/--no-view", help="serve the live meshcat view")] = True,
     duration: Annotated[
         float | None, typer.Option(help="stop after this many seconds (default: until you quit)")
@@ -61,10 +67,17 @@ def teleop(
     condition: Annotated[
         str,
         typer.Option(
-            help="the study's condition: C1 (the template, your gripper key), C0 (no assistance), C2 (the "
-            "template grasps), C3 (C2 with correction by driving)"
+            help="the study's condition: C2 (the full template: it grasps by itself), C0 (no assistance, "
+            "your gripper key), C1 (the template, your gripper key), C3 (C2 with correction by driving)"
         ),
-    ] = "C1",
+    ] = "C2",
+    task: Annotated[
+        str,
+        typer.Option(
+            help="the study's task: T1 (pick the bottle), T2 (the bottle perceived off where it stands), T3 "
+            "(a box near the approach path)"
+        ),
+    ] = "T1",
     host: Annotated[
         str,
         typer.Option(
@@ -96,12 +109,21 @@ def teleop(
     script = input_device.startswith(SCRIPT_PREFIX)
     if input_device not in INPUT_DEVICES and not script:
         _bad("--input", f"{input_device!r} is not one of {', '.join(INPUT_DEVICES)} or {SCRIPT_PREFIX}FILE")
-    if not (math.isfinite(rate) and 100.0 <= rate <= 2000.0):
-        _bad("--rate", f"{rate:g} Hz is not allowed; give 100 to 2000 Hz")
+    if not (
+        math.isfinite(rate) and 100.0 <= rate <= 1000.0 and abs(1000.0 / rate - round(1000.0 / rate)) < 1e-9
+    ):
+        _bad(
+            "--rate",
+            f"{rate:g} Hz is not allowed; give a divisor of 1000 Hz from 100 to 1000 (1000, 500, 250...)",
+        )
     if duration is not None and not (math.isfinite(duration) and 0.0 < duration <= 86400.0):
         _bad("--duration", f"{duration:g} s is not allowed; give more than 0 and at most 86400 s")
     if condition not in LIVE_CONDITIONS:
         _bad("--condition", f"{condition!r} is not one of {', '.join(LIVE_CONDITIONS)}")
+    from sctqp.tasks import task_names
+
+    if task not in task_names():
+        _bad("--task", f"{task!r} is not one of {', '.join(task_names())}")
     problem = host_problem(host)
     if problem is not None:
         _bad("--host", problem.removeprefix("--host "))
@@ -121,6 +143,7 @@ def teleop(
         duration=duration,
         condition=condition,
         host=host,
+        task=task,
     )
     raise typer.Exit(code=int(code))
 

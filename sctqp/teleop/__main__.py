@@ -1,5 +1,5 @@
 """``python -m sctqp.teleop [SOURCE] [--input keyboard|gamepad|none|script:FILE] [--duration S]
-[--condition C] [--host ADDRESS]``."""
+[--condition C] [--task T] [--host ADDRESS]``."""
 
 from __future__ import annotations
 
@@ -48,8 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--condition",
         choices=("C0", "C1", "C2", "C3"),
-        default="C1",
-        help="the study's condition (default C1)",
+        default="C2",
+        help="the study's condition (default C2, the full template; C0 no assistance, C1 your gripper key, "
+        "C3 C2 with correction by driving)",
+    )
+    parser.add_argument(
+        "--task", choices=("T1", "T2", "T3"), default="T1", help="the study's task (default T1, the pick)"
     )
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (divides 1000)")
     parser.add_argument("--no-view", action="store_true", help="do not serve the live meshcat view")
@@ -65,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         duration=args.duration,
         condition=args.condition,
         host=args.host,
+        task=args.task,
     )
 
 

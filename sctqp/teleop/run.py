@@ -113,8 +113,9 @@ def run_teleop(
     control_rate: float = 1000.0,
     view: bool = True,
     duration: float | None = None,
-    condition: str = "C1",
+    condition: str = "C2",
     host: str = LOCALHOST,
+    task: str = "T1",
 ) -> int:
     """Drive the simulated arm live; returns the exit code (0 done, 1 simulation failure, 2 bad input or no
     device or terminal, 130 interrupted: Ctrl-C, SIGTERM or SIGHUP).
@@ -127,8 +128,9 @@ def run_teleop(
             "script:FILE" (timed keys, :mod:`sctqp.teleop.script`); none and scripts never touch the
             terminal. control_rate: Hz, a divisor of 1000. view: serve the live meshcat view.
             duration: s of wall time after which the session ends (None: until quit).
-        condition: the trial's condition (:class:`TeleopSession`). host: the address the live view's page
-            listens on (default 127.0.0.1: this machine only).
+        condition: the trial's condition (:class:`TeleopSession`; default C2, the full template). host: the
+            address the live view's page listens on (default 127.0.0.1: this machine only). task: the
+            study's task to drive (default "T1").
     """
     problem = argument_problem(input_device, control_rate, duration, host)
     if problem is not None:
@@ -149,7 +151,7 @@ def run_teleop(
     try:
         print("sctqp teleop: learning the skills and loading the Panda (the first run compiles for ~5 s)...")
         try:
-            session = _make_session(Path(source), control_rate, condition)
+            session = _make_session(Path(source), control_rate, condition, task)
         except SctqpError as error:
             return _fail(str(error))
         live = _open_view(session, host) if view else None
@@ -157,7 +159,7 @@ def run_teleop(
             session = settle_rate(
                 session,
                 live,
-                lambda rate: _make_session(Path(source), rate, condition),
+                lambda rate: _make_session(Path(source), rate, condition, task),
                 view_period=VIEW_PERIOD,
                 switch_interval=VIEW_SWITCH_INTERVAL,
             )
@@ -177,15 +179,15 @@ def run_teleop(
             gamepad.close()
 
 
-def _make_session(source: Path, control_rate: float, condition: str) -> TeleopSession:
+def _make_session(source: Path, control_rate: float, condition: str, task: str) -> TeleopSession:
     if is_template(source):
         return TeleopSession(
-            control_rate=control_rate, condition=condition, template=load_template_source(source)
+            control_rate=control_rate, condition=condition, task=task, template=load_template_source(source)
         )
     from sctqp.tasks import get_task
 
-    skill = get_task("T1").anchored(load_source(source), str(source))  # the session's task; names the file
-    return TeleopSession(skill, control_rate=control_rate, condition=condition)
+    skill = get_task(task).anchored(load_source(source), str(source))  # the session's task; names the file
+    return TeleopSession(skill, control_rate=control_rate, condition=condition, task=task)
 
 
 def _loop(session: TeleopSession, inputs: Inputs, live: object | None, duration: float | None) -> int:

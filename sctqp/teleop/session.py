@@ -87,8 +87,9 @@ class TeleopSession:
         approach: an approach skill replacing the task's (e.g. from a skill file), or None; one in an
             object's frame ("bottle") is anchored where the object stands in the task's scene.
         control_rate: Hz, a divisor of the 1 kHz physics rate. task: a declared task (default "T1").
-        condition: "C1" (default: the person's gripper key closes the gripper; closing it in descend lifts),
-            "C0", "C2" or "C3" (C3: the driving correction instead of the placed one).
+        condition: "C2" (default: the full template, which grasps by itself), "C1" (the person's gripper key
+            closes the gripper; closing it in descend lifts), "C0" (no assistance) or "C3" (C2 with the
+            driving correction instead of the placed one).
         template: a template file read by :func:`~sctqp.templates.files.load_template`, run instead of the
             task's template (its skills as saved; the arm starts at its initial state's skill), or None.
 
@@ -104,7 +105,7 @@ class TeleopSession:
         *,
         control_rate: float = 1000.0,
         task: str = "T1",
-        condition: str = "C1",
+        condition: str = "C2",
         template: LoadedTemplate | None = None,
     ) -> None:
         skills = None
