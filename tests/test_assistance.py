@@ -279,6 +279,20 @@ def test_cells_paired_and_targets_on_known_rows():
     assert "| T1 | 2axis | severe | C0 | 3/6 |" in summary_markdown(rows, 6)
 
 
+def test_the_keyboard_target_wants_c2_to_take_at_most_0_8_of_c0s_median_time():
+    rows = [dict(r, interface="keyboard") for r in _synthetic_rows()]
+    judged = {s.split(":")[0]: (ok, m) for s, ok, m in targets(cells(rows), paired(rows))}
+    # C2's median 7.5 s in both severities, C0's 11.5 s: ratio 0.65
+    assert judged["keyboard, T1"] == (True, "2/2 severities; largest ratio 0.65 (moderate)")
+    for row in rows:
+        if row["condition"] == "C0" and row["severity"] == "severe":
+            row["time_s"] = "8.0"  # C2 7.5 s against 8.0 s: 0.94, not time enough saved
+    judged = {s.split(":")[0]: (ok, m) for s, ok, m in targets(cells(rows), paired(rows))}
+    assert judged["keyboard, T1"] == (False, "1/2 severities; largest ratio 0.94 (severe)")
+    joysticks = targets(cells(_synthetic_rows()), paired(_synthetic_rows()))
+    assert not any(s.startswith("keyboard") for s, _, _ in joysticks)  # judged only with keyboard cells
+
+
 def test_balanced_keeps_only_users_who_finished_every_cell():
     rows = _synthetic_rows(4)
     rows = [

@@ -70,6 +70,7 @@ def targets(table: dict[tuple, Cell], pairs: list[Pair]) -> list[tuple[str, bool
     out += _success_gap_target(pairs)
     out += _success_rate_targets(table)
     out += _completion_time_target(table)
+    out += _keyboard_time_target(table)
     out += _mode_switch_target(pairs)
     out += _deadlock_target(table)
     return out
@@ -119,6 +120,29 @@ def _success_rate_targets(table: dict[tuple, Cell]) -> list[tuple[str, bool, str
                 )
             )
     return out
+
+
+def _keyboard_time_target(table: dict[tuple, Cell]) -> list[tuple[str, bool, str]]:
+    """With the keyboard on T1, C2's median completion time at most 0.8x C0's in every severity (none without
+    such cells): the assistance must save a keyboard user time."""
+    ratios = [
+        (key, cell.time_q[1] / other.time_q[1])
+        for key, cell in table.items()
+        if key[0] == "T1" and key[2] == "keyboard" and key[4] == "C2"
+        if (other := table.get((*key[:4], "C0"))) is not None and other.time_q[1] > 0.0
+    ]
+    if not ratios:
+        return []
+    missed = [r for r in ratios if r[1] > 0.8 + 1e-9]
+    worst = max(ratios, key=lambda r: r[1])
+    return [
+        (
+            "keyboard, T1: C2 median completion time <= 0.8x C0's (failures counted at max_time)",
+            not missed,
+            f"{len(ratios) - len(missed)}/{len(ratios)} severities; largest ratio {worst[1]:.2f} "
+            f"({worst[0][3]})",
+        )
+    ]
 
 
 def _completion_time_target(table: dict[tuple, Cell]) -> list[tuple[str, bool, str]]:
