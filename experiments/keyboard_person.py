@@ -3,9 +3,10 @@
 The person reads the screen as a person does (``tmux capture-pane``): the guidance line ("> ...") and the line
 of numbers (state, gripper, phase, and the hand's position, which a 160-column pane shows: it stands in for
 the person looking at the live view, which tmux cannot), and looks at the scene for where the bottle stands
-(with a few millimetres of error). They first read for ``--read`` s (15), then make one move at a time with only the
-keys the screen suggests (the move keys, g, q), holding a move key as a terminal does (``tmux send-keys`` at
-the keyboard's repeat rate, after its repeat delay) while watching the numbers, and rest 2-5 s between moves.
+(with a few millimetres of error). They first read for ``--read`` s (15), then make one move at a time with
+only the keys the screen suggests (the move keys, g, q), holding a move key as a terminal does
+(``tmux send-keys`` at the keyboard's repeat rate, after its repeat delay) while watching the numbers, and
+rest 2-5 s between moves.
 Where the screen says the path guides them, they push towards where they want the hand (largest error
 first); in C0 (and in a manual hand-over) they drive by themselves: above the bottle, down to the grasp, g,
 then up. They never see the tube.
@@ -59,15 +60,16 @@ class Pane:
 
     def __init__(self, command: str, columns: int = 160, rows: int = 30) -> None:
         self.name = f"sctqp-person-{uuid.uuid4().hex[:8]}"
-        subprocess.run(
-            ["tmux", "new-session", "-d", "-s", self.name, "-x", str(columns), "-y", str(rows), command],
-            check=True,
-        )
+        start = ["tmux", "new-session", "-d", "-s", self.name, "-x", str(columns), "-y", str(rows), command]
+        for attempt in range(5):  # the last session's server may still be exiting
+            if subprocess.run(start, capture_output=True).returncode == 0:
+                return
+            time.sleep(0.5 * (attempt + 1))
+        subprocess.run(start, check=True)
 
     def lines(self) -> list[str]:
-        done = subprocess.run(
-            ["tmux", "capture-pane", "-p", "-J", "-S", "-200", "-t", self.name], capture_output=True, text=True
-        )
+        capture = ["tmux", "capture-pane", "-p", "-J", "-S", "-200", "-t", self.name]
+        done = subprocess.run(capture, capture_output=True, text=True)
         return [line.rstrip() for line in done.stdout.splitlines()]
 
     def key(self, key: str) -> None:
@@ -161,7 +163,7 @@ def hold(pane: Pane, key: str, target: np.ndarray, rng: np.random.Generator, lim
             last_seen, last_moved = hand, now
         elif now - last_moved > 1.0:
             return
-        time.sleep(0.01)
+        time.sleep(0.02)
 
 
 def one_run(condition: str, rate: float, seed: int, read: float, limit: float) -> Run:

@@ -382,7 +382,7 @@ def test_a_run_too_small_to_judge_says_so_instead_of_judging(tmp_path):
     _write_full_rows(tmp_path / "trials.csv", quick_grid(3))
     summary = write_report(tmp_path)
     assert load_trials(tmp_path / "trials.csv").problems == []  # the rows are whole trial rows
-    assert summary.startswith("24 trials, 3 simulated users per cell")
+    assert summary.startswith("36 trials, 3 simulated users per cell")
     assert "| T1 | 3axis | severe | C2 | 3/3 |" in summary  # the cells are still reported
     assert "Targets not judged: 3 simulated users per cell is too few to judge them" in summary
     assert "| target | reached |" not in summary and "| yes |" not in summary and "| no |" not in summary

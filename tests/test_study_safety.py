@@ -25,7 +25,7 @@ from sctqp.study.runner import COLUMNS, TrialSpec, quick_grid
 from sctqp.study.trials_file import TrialsLog, load_trials
 
 ROOT = Path(__file__).resolve().parents[1]
-#: The smallest study the command line runs: the quick grid's 8 cells, 1 user, 1 s trials.
+#: The smallest study the command line runs: the quick grid's 12 cells, 1 user, 1 s trials.
 TINY_STUDY = ["study", "--quick", "--users", "1", "--max-time", "1"]
 
 
@@ -182,7 +182,7 @@ def test_a_stale_lock_is_taken_over_by_the_command_line(tmp_path):
         _kill_tree(run)
     assert run.returncode == 0, stderr
     assert f"took over the stale lock of PID {pid}" in stderr and "Traceback" not in stderr
-    assert "0 trials run, 8 already done, of 8" in stdout
+    assert "0 trials run, 12 already done, of 12" in stdout
     assert (out / "trials.csv").read_bytes() == text.encode() and (out / LOCK_FILE).read_text() == ""
 
 
@@ -204,11 +204,11 @@ def test_a_second_study_into_a_busy_folder_refuses_and_leaves_trials_csv_alone(t
     assert refused.count("\n") == 1 and refused.startswith("error: ")
     assert f"in use by another study run (PID {first.pid} on host {socket.gethostname()}, since " in refused
     assert first.returncode == 0, stderr
-    assert "8 trials run, 0 already done, of 8" in stdout
+    assert "12 trials run, 0 already done, of 12" in stdout
     lines = (out / "trials.csv").read_text().splitlines()
-    assert lines[0] == ",".join(COLUMNS) and lines.count(lines[0]) == 1 and len(lines) == 9
+    assert lines[0] == ",".join(COLUMNS) and lines.count(lines[0]) == 1 and len(lines) == 13
     checked = load_trials(out / "trials.csv")
-    assert len(checked.rows) == 8 and checked.problems == []
+    assert len(checked.rows) == 12 and checked.problems == []
 
 
 # --- no orphans -----------------------------------------------------------------------------------------
@@ -250,28 +250,28 @@ def _damaged(folder: Path) -> None:
     unknown = _fake_row(spec)
     unknown["condition"] = "C9"
     with (folder / "trials.csv").open("a", newline="") as handle:
-        handle.write(",".join(COLUMNS) + "\r\n")  # line 10
-        handle.write(_csv_line(bad))  # line 11
-        handle.write(_csv_line(_fake_row(spec, time_s=7.0)))  # line 12: trial of line 2 again
-        handle.write(_csv_line(unknown))  # line 13
-        handle.write(_csv_line(_fake_row(spec))[:40])  # line 14: cut short
+        handle.write(",".join(COLUMNS) + "\r\n")  # line 14
+        handle.write(_csv_line(bad))  # line 15
+        handle.write(_csv_line(_fake_row(spec, time_s=7.0)))  # line 16: trial of line 2 again
+        handle.write(_csv_line(unknown))  # line 17
+        handle.write(_csv_line(_fake_row(spec))[:40])  # line 18: cut short
 
 
 def test_load_trials_skips_bad_lines_by_number_and_keeps_the_first_of_a_duplicate(tmp_path):
     _damaged(tmp_path)
     checked = load_trials(tmp_path / "trials.csv")
-    assert len(checked.rows) == 8
-    assert [number for number, _ in checked.problems] == [10, 11, 12, 13, 14]
+    assert len(checked.rows) == 12
+    assert [number for number, _ in checked.problems] == [14, 15, 16, 17, 18]
     why = dict(checked.problems)
-    assert "second header" in why[10] and "time_s 'perception_error' is not a number" in why[11]
-    assert "again (first on line 2, which is kept)" in why[12] and "condition 'C9'" in why[13]
-    assert "unfinished last line" in why[14]
+    assert "second header" in why[14] and "time_s 'perception_error' is not a number" in why[15]
+    assert "again (first on line 2, which is kept)" in why[16] and "condition 'C9'" in why[17]
+    assert "unfinished last line" in why[18]
     assert checked.rows[0]["time_s"] == "1.0"  # the first row of the duplicated trial, not the 7.0 one
     messages = []
     summary = write_report(tmp_path, report=messages.append)
-    assert [m.split(": ")[0] for m in messages] == [f"{tmp_path / 'trials.csv'}:{n}" for n in range(10, 15)]
-    assert "8 trials" in summary and "5 lines of trials.csv were skipped" in summary
-    assert "lines 10, 11, 12, 13, 14" in summary
+    assert [m.split(": ")[0] for m in messages] == [f"{tmp_path / 'trials.csv'}:{n}" for n in range(14, 19)]
+    assert "12 trials" in summary and "5 lines of trials.csv were skipped" in summary
+    assert "lines 14, 15, 16, 17, 18" in summary
 
 
 def test_a_damaged_trials_csv_gives_a_report_and_one_message_per_line_from_the_command_line(tmp_path):
@@ -283,9 +283,9 @@ def test_a_damaged_trials_csv_gives_a_report_and_one_message_per_line_from_the_c
     finally:
         _kill_tree(run)
     assert run.returncode == 0, stderr
-    assert "Traceback" not in stderr and "0 trials run, 8 already done, of 8" in stdout
+    assert "Traceback" not in stderr and "0 trials run, 12 already done, of 12" in stdout
     assert "cut an unfinished last line (40 bytes" in stderr  # the run cut it before appending
-    for number in (10, 11, 12, 13):
+    for number in (14, 15, 16, 17):
         assert f"trials.csv:{number}: skipped: " in stderr
     assert "| T1 | 3axis | moderate | C0 | 1/1 |" in stdout
     assert (out / "summary.md").stat().st_size > 0

@@ -4,6 +4,7 @@ status block within 80 and 120 columns, the live board's lines; a scripted pick 
 from __future__ import annotations
 
 import io
+import json
 import math
 import re
 import shutil
@@ -206,3 +207,18 @@ def test_a_scripted_pick_in_a_120_column_pane_shows_each_states_guidance_within_
     assert STATE_GUIDANCE["descend"]["person_at_goal"] in seen["descend"]  # the hand waited at the grasp
     assert person["lift"] in seen["lift"] or STATE_GUIDANCE["lift"]["done"] in seen["lift"]
     assert seen["hold"] == {STATE_GUIDANCE["hold"]["done"]}
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed (apt-get install tmux)")
+def test_a_person_at_the_keyboard_finishes_the_pick_in_c2_reading_the_screen(tmp_path: Path) -> None:
+    # experiments/keyboard_person.py: 15 s of reading, one move at a time with the keys the screen suggests,
+    # key repeat as a terminal sends it, 2-5 s rests; EXPERIMENTS.md has the 10-run figures per rate.
+    report = tmp_path / "runs.json"
+    person = [sys.executable, str(ROOT / "experiments" / "keyboard_person.py"), "--condition", "C2"]
+    options = ["--runs", "1", "--seed", "3", "--json", str(report)]
+    done = subprocess.run([*person, *options], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr[-2000:]
+    (run,) = json.loads(report.read_text())
+    assert run["success"] and run["time_s"] <= 90.0, run
+    assert run["outcome"].startswith("succeeded") and run["moves"] >= 2

@@ -156,7 +156,7 @@ def study(
     quick: Annotated[
         bool,
         typer.Option(
-            help=f"a smoke run: T1, C0 and C2, moderate and severe, both joysticks (8 cells), {QUICK_USERS} "
+            help=f"a smoke run: T1, C0 and C2, moderate and severe, every interface (12 cells), {QUICK_USERS} "
             "users a cell unless --users says otherwise: too few to judge the targets"
         ),
     ] = False,
