@@ -173,11 +173,11 @@ def test_ray_engine_gives_the_local_engines_results(local_run, tmp_path):
 def test_study_grid_is_the_issues_grid_with_the_same_users_in_every_cell():
     grid = study_grid(3)
     per_task_cells = {
-        "T1": len(TASK_CONDITIONS["T1"]) * 2 * 4,
-        "T2": len(TASK_CONDITIONS["T2"]) * 2 * 4 * len(PERCEPTION_ERRORS),
-        "T3": len(TASK_CONDITIONS["T3"]) * 2 * 4,
+        "T1": len(TASK_CONDITIONS["T1"]) * 3 * 4,
+        "T2": len(TASK_CONDITIONS["T2"]) * 3 * 4 * len(PERCEPTION_ERRORS),
+        "T3": len(TASK_CONDITIONS["T3"]) * 3 * 4,
     }
-    assert len(grid) == 3 * sum(per_task_cells.values()) == 3 * 192
+    assert len(grid) == 3 * sum(per_task_cells.values()) == 3 * 288
     assert len({s.key() for s in grid}) == len(grid)
     seeds_per_cell: dict[tuple, set[int]] = {}
     for spec in grid:
@@ -194,9 +194,9 @@ def test_study_grid_is_the_issues_grid_with_the_same_users_in_every_cell():
     assert [s.user_seed for s in grid] == sorted(s.user_seed for s in grid)
     quick = quick_grid(2)
     assert {(s.task, s.condition, s.severity, s.interface) for s in quick} == {
-        ("T1", c, v, i) for c in ("C0", "C2") for v in ("moderate", "severe") for i in ("3axis", "2axis")
+        ("T1", c, v, i) for c in ("C0", "C2") for v in ("moderate", "severe") for i in ("3axis", "2axis", "keyboard")
     }
-    assert len(quick) == 16
+    assert len(quick) == 24
 
 
 @pytest.mark.parametrize(
@@ -397,7 +397,7 @@ def test_a_run_too_small_to_judge_says_so_instead_of_judging(tmp_path):
     rows = load_trials(tmp_path / "trials.csv").rows
     judged = summary_markdown(rows, MIN_USERS_FOR_TARGETS)
     assert "Targets not judged" not in judged and "| target | reached | measured |" in judged
-    assert "| C2 success >= 95 % on T1 at every severity | yes | 4/4 cells" in judged
+    assert "| C2 success >= 95 % on T1 at every severity | yes | 6/6 cells" in judged
     assert "| moderate/severe: C2 success >= C0 + 25 points (T1, T2 <= 2 cm, T3) | yes |" in judged
 
 
@@ -412,7 +412,7 @@ def test_cli_study_quick_prints_that_it_is_too_small_to_judge(tmp_path):
     _write_full_rows(out / "trials.csv", quick_grid(3))
     result = CliRunner().invoke(app, ["study", "--quick", "--out", str(out), "--workers", "1"])
     assert result.exit_code == 0, result.output
-    assert "0 trials run, 24 already done, of 24" in result.stdout
+    assert "0 trials run, 36 already done, of 36" in result.stdout
     assert "Targets not judged: 3 simulated users per cell is too few to judge them" in result.stdout
     assert "| yes |" not in result.stdout and "targets reached" not in result.stdout
     assert "Targets not judged" in (out / "summary.md").read_text(encoding="utf-8")

@@ -290,7 +290,7 @@ def test_a_damaged_trials_csv_gives_a_report_and_one_message_per_line_from_the_c
     assert "| T1 | 3axis | moderate | C0 | 1/1 |" in stdout
     assert (out / "summary.md").stat().st_size > 0
     # nothing else was taken away: every line but the cut one is still there
-    assert len((out / "trials.csv").read_text().splitlines()) == 13
+    assert len((out / "trials.csv").read_text().splitlines()) == 17
 
 
 def test_a_trials_csv_without_one_good_row_is_a_one_line_error(tmp_path):
