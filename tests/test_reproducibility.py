@@ -115,12 +115,14 @@ def _recorded_rows() -> list[dict[str, str]]:
     ids=lambda r: f"{r['task']}-{r['condition']}-{r['interface']}-{r['severity']}",
 )
 def test_study_rows_are_the_recorded_ones(recorded: dict[str, str]) -> None:
-    """Fourteen trials, every condition, task and interface, recorded once (tests/data/study_rows.jsonl):
+    """Sixteen trials, every condition, task and interface, recorded once (tests/data/study_rows.jsonl):
     the trial pipeline reproduces them to the last digit (wall time aside). The restructuring into skills/,
     templates/, tasks/ and trials/ kept the rows of 8269c1a to the last digit; the velocity quantum
     (docs/decisions/0106-velocity-quantum.md) changed them in the last bits (13 of 14 outcomes unchanged, one
     completion time 30 ms later); the time-outs that count only stalled pushing
-    (docs/decisions/0111-idle-time-is-not-failure.md) changed three T3 rows; these are the rows since."""
+    (docs/decisions/0111-idle-time-is-not-failure.md) changed three T3 rows; the path mapping of the pick's
+    moving states (docs/decisions/0112-path-mapping.md) changed every template row (C1, C2, C3, auto; the C0
+    rows stayed), and two keyboard trials joined; these are the rows since."""
     spec = TrialSpec(
         recorded["task"],
         recorded["condition"],
