@@ -194,7 +194,10 @@ def test_study_grid_is_the_issues_grid_with_the_same_users_in_every_cell():
     assert [s.user_seed for s in grid] == sorted(s.user_seed for s in grid)
     quick = quick_grid(2)
     assert {(s.task, s.condition, s.severity, s.interface) for s in quick} == {
-        ("T1", c, v, i) for c in ("C0", "C2") for v in ("moderate", "severe") for i in ("3axis", "2axis", "keyboard")
+        ("T1", c, v, i)
+        for c in ("C0", "C2")
+        for v in ("moderate", "severe")
+        for i in ("3axis", "2axis", "keyboard")
     }
     assert len(quick) == 24
 

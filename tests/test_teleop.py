@@ -268,6 +268,29 @@ def session():  # type: ignore[no-untyped-def]
     return TeleopSession(load_source(BUNDLED), condition="C1")  # the person's gripper key
 
 
+@pytest.mark.slow
+def test_pushing_where_the_path_does_not_go_says_so_and_the_right_key_clears_it() -> None:
+    from sctqp.teleop.guidance import BLOCKED, guidance
+    from sctqp.teleop.session import BUNDLED, TeleopSession, load_source
+
+    session = TeleopSession(load_source(BUNDLED), control_rate=250.0)
+    forward = Intent(np.array([1.0, 0.0, 0.0]))
+    for _ in range(500):  # 2 s of w: along the approach until it turns straight down (phase ~0.77)
+        session.tick(forward)
+    assert guidance(session.situation()) != BLOCKED
+    for _ in range(500):  # 2 s more of w against the wall: the phase no longer rises
+        session.tick(forward)
+    assert session.situation().blocked and guidance(session.situation()) == BLOCKED
+    stalled_at = session.phase
+    for _ in range(100):  # f: down, where the path goes now
+        session.tick(Intent(np.array([0.0, 0.0, -1.0])))
+    assert session.phase > stalled_at + 0.05 or session.template.active.name == "descend"
+    assert not session.situation().blocked and guidance(session.situation()) != BLOCKED
+    for _ in range(500):  # idle time is not pushing: never blocked
+        session.tick(Intent(np.zeros(3)))
+    assert not session.situation().blocked
+
+
 def test_a_live_session_runs_the_studys_full_template_by_default() -> None:
     from sctqp.teleop.session import BUNDLED, TeleopSession, load_source
 

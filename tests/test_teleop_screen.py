@@ -35,6 +35,17 @@ def test_descend_says_to_press_g_in_c1_and_that_the_robot_grasps_in_c2() -> None
     assert "closing" in guidance(Situation("C2", "grasp", person_gripper=False))
 
 
+def test_a_push_the_path_does_not_take_is_named_but_not_while_holding_or_in_manual() -> None:
+    from sctqp.teleop.guidance import BLOCKED
+
+    assert guidance(Situation("C2", "approach", False, blocked=True)) == BLOCKED
+    assert guidance(Situation("C1", "lift", True, blocked=True)) == BLOCKED
+    assert guidance(Situation("C2", "grasp", False, holds=True, blocked=True)) != BLOCKED
+    assert guidance(Situation("C2", "manual", True, blocked=True)) != BLOCKED
+    assert guidance(Situation("C2", "descend", False, at_goal=True, blocked=True)) != BLOCKED
+    assert "w a s d r f" in BLOCKED and "forward" not in BLOCKED  # names keys, never the path's direction
+
+
 def test_each_pick_state_has_its_words_and_what_comes_next() -> None:
     def say(state: str, **more: object) -> str:
         return guidance(Situation("C1", state, person_gripper=True, **more))  # type: ignore[arg-type]

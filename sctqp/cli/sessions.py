@@ -156,8 +156,8 @@ def study(
     quick: Annotated[
         bool,
         typer.Option(
-            help=f"a smoke run: T1, C0 and C2, moderate and severe, every interface (12 cells), {QUICK_USERS} "
-            "users a cell unless --users says otherwise: too few to judge the targets"
+            help="a smoke run: T1, C0 and C2, moderate and severe, every interface (12 cells), "
+            f"{QUICK_USERS} users a cell unless --users says otherwise: too few to judge the targets"
         ),
     ] = False,
     users: Annotated[

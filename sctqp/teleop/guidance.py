@@ -25,6 +25,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "AT_GOAL",
+    "BLOCKED",
+    "BLOCKED_AFTER",
     "CORRECTION_GUIDANCE",
     "EVENT_KEYS",
     "STATE_GUIDANCE",
@@ -86,6 +88,10 @@ EVENT_KEYS: dict[str, str] = {
 #: m, the hand is at the active state's goal within this distance (the pick template's fallback tolerance).
 AT_GOAL = FALLBACK_TOLERANCE
 _NO_TEMPLATE = "you drive the arm: go to the bottle, g closes the gripper, then lift it (r)"
+#: Said once the person has pushed the hand against the tube's wall for :data:`BLOCKED_AFTER` s: the keys are
+#: named, never the path's direction.
+BLOCKED = "the path does not go that way: try another move key (w a s d r f)"
+BLOCKED_AFTER = 1.0
 _DONE = "lifted: done! press q to finish (x starts again)"
 
 
@@ -99,7 +105,8 @@ class Situation:
     failed ("" none); came_from, reason: the last state change's source and reason ("" none); holds: the
     active state holds the arm; gripper_action: the state's own ("open", "close" or None); next_states: its
     transitions' targets; events: the template events its transitions wait for (e.g. "gripper_closed");
-    at_goal: the hand is within :data:`AT_GOAL` m of the end of the active state's path.
+    at_goal: the hand is within :data:`AT_GOAL` m of the end of the active state's path; blocked: the person
+    has pushed the hand against the tube's wall for :data:`BLOCKED_AFTER` s.
     """
 
     condition: str
@@ -116,6 +123,7 @@ class Situation:
     next_states: tuple[str, ...] = ()
     events: tuple[str, ...] = ()
     at_goal: bool = False
+    blocked: bool = False
 
 
 def _unique(items: Sequence[str]) -> list[str]:
@@ -162,14 +170,19 @@ def guidance(situation: Situation, table: Mapping[str, Mapping[str, str]] = STAT
     if s.came_from in ("lift", "hold") and "slipped" in words:
         return words["slipped"]
     owner = "person" if s.person_gripper else "robot"
+    if s.blocked and not (s.holds or s.at_goal or s.succeeded or s.state == "manual"):
+        return BLOCKED
     if s.at_goal and f"{owner}_at_goal" in words:
         return words[f"{owner}_at_goal"]
     return words.get(owner) or words.get("any") or generic_guidance(s)
 
 
-def situation(trial: Trial, gripper: str, events: Mapping[str, tuple[str, ...]]) -> Situation:
+def situation(
+    trial: Trial, gripper: str, events: Mapping[str, tuple[str, ...]], *, blocked: bool = False
+) -> Situation:
     """``trial``'s :class:`Situation` now; ``gripper``: "open" or "closed"; ``events``: per state, the events
-    its transitions wait for (:func:`state_events` of a template file; empty for the task's template)."""
+    its transitions wait for (:func:`state_events` of a template file; empty for the task's template);
+    ``blocked``: the person pushes against the tube's wall (the session's count)."""
     correction, mode = trial.correction, "off"
     if correction is not None and correction.engaged:
         mode = str(getattr(correction, "mode", "driving"))  # the placed correction's step, or C3's driving
@@ -199,6 +212,7 @@ def situation(trial: Trial, gripper: str, events: Mapping[str, tuple[str, ...]])
         next_states=tuple(t.target for t in active.transitions),
         events=tuple(events.get(active.name, ())),
         at_goal=bool(np.linalg.norm(trial.arm.ee_position() - goal) <= AT_GOAL),
+        blocked=blocked,
     )
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from sctqp import moved_attributes
 from sctqp.errors import SimulationError
 from sctqp.skills import Skill
-from sctqp.teleop.guidance import Situation, guidance, situation, state_events
+from sctqp.teleop.guidance import BLOCKED_AFTER, Situation, guidance, situation, state_events
 from sctqp.teleop.inputs import INPUT_DEVICES, SCRIPT_PREFIX
 from sctqp.teleop.keyboard import Intent
 from sctqp.teleop.pacing import Pacer
@@ -72,6 +72,11 @@ def _file_template(
             files[state.skill] = declared.anchored(loaded.skills[state.name], where)
     start = files[next(s.skill for s in spec.states if s.name == spec.initial)]
     return {declared.start_skill: start}, lambda skills, options: build_template(spec, files)
+
+
+#: A push: an axis beyond the mappings' deadzone; the hand is at the tube's wall from this level on.
+PUSH_THRESHOLD = 0.05
+WALL_LEVEL = 0.95
 
 
 class TeleopSession:
@@ -140,6 +145,8 @@ class TeleopSession:
         self.command = np.zeros(3)
         self.status = "-"
         self.level = math.nan
+        #: s the person has pushed with the hand at the tube's wall (level >= WALL_LEVEL), 0 when not.
+        self.against_wall_s = 0.0
         self.phase = 0.0
         self.message = ""
         self.quit = False
@@ -232,6 +239,9 @@ class TeleopSession:
             if math.isfinite(diag.phase):
                 self.phase = float(diag.phase)
             self.level = float(diag.level)
+        pushing = float(np.abs(axes).max()) > PUSH_THRESHOLD
+        against = pushing and math.isfinite(self.level) and self.level >= WALL_LEVEL
+        self.against_wall_s = self.against_wall_s + self.period if against else 0.0
 
     def _observed(self) -> tuple[object, ...]:
         template = self.template
@@ -257,7 +267,9 @@ class TeleopSession:
 
     def situation(self) -> Situation:
         """What :func:`~sctqp.teleop.guidance.guidance` reads now."""
-        return situation(self.trial, self.gripper_state, self._events)
+        return situation(
+            self.trial, self.gripper_state, self._events, blocked=self.against_wall_s >= BLOCKED_AFTER
+        )
 
     @property
     def gripper_state(self) -> str:
