@@ -138,7 +138,12 @@ def test_the_pick_template_file_matches_the_template_the_study_builds() -> None:
     old = old.replace(
         '"time-out with the object held: hold it"', '"no progress with the object held: hold it"'
     )
-    assert tomllib.loads(template_to_toml(spec)) == tomllib.loads(old)
+    # and since decision 0112 approach maps a push near the path onto it (frame "path")
+    written = tomllib.loads(old)
+    for state in written["states"]:
+        if state["name"] == "approach":
+            state["mapping"]["frame"] = "path"
+    assert tomllib.loads(template_to_toml(spec)) == written
     template = build_pick_states(pick_skills(0), user_gripper=False)
     assert template.state_names == [state.name for state in spec.states]
     for state, written in zip(template.states, spec.states, strict=True):

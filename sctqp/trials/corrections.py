@@ -137,13 +137,33 @@ class Correction(abc.ABC):
 
 class DrivingCorrection(Correction):
     """C3: the command moves the arm; its part across the path bends the path at the arm
-    (:func:`steer_correction` every :data:`CORRECTION_PERIOD` s)."""
+    (:func:`steer_correction` every :data:`CORRECTION_PERIOD` s). While correcting, a state's "path" mapping
+    drives in the world frame: the person drives where the path should go, so no push is turned onto the
+    path being corrected."""
 
     def _begin(self, skill: Skill, controller: SharedController) -> None:
         self.phase = _arm_phase(controller)
         skill.begin_correction(self.phase)
         self.last = -math.inf
         self.started += 1
+        mapping = controller.mapping
+        self._path_mapping = mapping if getattr(mapping, "frame", None) == "path" else None
+        if self._path_mapping is not None:
+            self._path_mapping.frame = "world"
+
+    def _restore_mapping(self) -> None:
+        if getattr(self, "_path_mapping", None) is not None:
+            self._path_mapping.frame = "path"
+            self._path_mapping = None
+
+    def toggle(self, template: SharedControlTemplate, controller: SharedController) -> None:
+        if self.skill is not None:
+            self._restore_mapping()
+        super().toggle(template, controller)
+
+    def interrupt(self, template: SharedControlTemplate, controller: SharedController) -> None:
+        self._restore_mapping()
+        super().interrupt(template, controller)
 
     def step(self, controller: SharedController, command: object, t: float) -> np.ndarray | None:
         assert self.skill is not None

@@ -60,8 +60,10 @@ SKILL_FILE_SUFFIX = ".npz"
 """Suffix of the skill files :func:`pick_template_spec` names (approach.npz, descend.npz, lift.npz,
 manual.npz)."""
 _WORLD = {"type": "linear", "frame": "world"}
-#: The moving states' mapping: a push roughly along the skill's path becomes progress along it, so a keyboard
-#: user's "forward" follows a path that also goes down (decision 0112).
+#: approach's mapping: a push roughly along the skill's path becomes progress along it, so a keyboard user's
+#: "forward" follows a path that also goes down (decision 0112). descend and lift stay in the world frame
+#: (straight down and up, what f and r give): with the path frame the hand reached the grasp where the lift
+#: tube starts narrow, and left it by up to 11 % of its width once the bottle was lifted (Panda, JACO2).
 _PATH = {"type": "linear", "frame": "path"}
 
 
@@ -107,7 +109,7 @@ def _grasp_states(user_gripper: bool) -> tuple[StateSpec, ...]:
         grasp = (_EMPTY, TransitionSpec("lift", _CLOSED, "gripper closed"))
         opening, closing = {"gripper": "open"}, {"gripper": "close"}
     return (
-        StateSpec("descend", _file("descend"), _PATH, descend, back="approach", **opening),
+        StateSpec("descend", _file("descend"), _WORLD, descend, back="approach", **opening),
         StateSpec("grasp", _file("descend"), _WORLD, grasp, back="descend", holds=True, **closing),
     )
 
@@ -128,7 +130,7 @@ def _holding_states(user_gripper: bool) -> tuple[StateSpec, ...]:
         TransitionSpec("approach", released, "retry the grasp"),
     )
     return (
-        StateSpec("lift", _file("lift"), _PATH, lift, back="descend"),
+        StateSpec("lift", _file("lift"), _WORLD, lift, back="descend"),
         StateSpec("hold", _file("lift"), _WORLD, (*opened, _LOST), back="lift", holds=True),
         StateSpec("release", _file("descend"), _WORLD, release, gripper="open", back="approach", holds=True),
         StateSpec("manual", _file("manual"), _WORLD, back="approach", user_gripper=True),
@@ -229,5 +231,6 @@ def _orientation_parts(
         if alignment is not None:
             track = track.for_end_effector(alignment)
         cones[name] = track
-        mappings[name] = LinearVelocityMapping("path", orientation="track", orientation_reference=track)
+        frame = "path" if name == "approach" else "world"
+        mappings[name] = LinearVelocityMapping(frame, orientation="track", orientation_reference=track)
     return mappings, cones
