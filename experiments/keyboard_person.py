@@ -39,7 +39,6 @@ OUTCOME = re.compile(r"outcome: \w+ \(\w+\): (?P<verdict>[^;\n]+)")
 #: The bottle as a person sees it in the scene (its base centre, m) and its height.
 BOTTLE = np.array([0.6, 0.0, 0.0])
 BOTTLE_HEIGHT = 0.2
-KEY_OF = {(0, 1): "w", (0, -1): "s", (1, 1): "a", (1, -1): "d", (2, 1): "r", (2, -1): "f"}
 
 
 @dataclass
@@ -135,13 +134,17 @@ class Person:
 
 def _key(error: np.ndarray) -> str:
     axis = int(np.argmax(np.abs(error)))
-    return KEY_OF[(axis, 1 if error[axis] > 0 else -1)]
+    from sctqp.trials.keys import MOVE_KEY
+
+    return MOVE_KEY[(axis, 1 if error[axis] > 0 else -1)]
 
 
 def hold(pane: Pane, key: str, target: np.ndarray, rng: np.random.Generator, limit: float) -> None:
     """Hold ``key`` as a terminal sends it (a press, the repeat delay, repeats) until the hand's error along
     the key's axis is below 1 cm, the hand stops moving for 1 s, or ``limit`` s pass."""
-    axis = "wsadrf".index(key) // 2
+    from sctqp.trials.keys import AXIS_KEYS
+
+    axis, sign = AXIS_KEYS[key]
     delay, period = rng.uniform(0.25, 0.66), 1.0 / rng.uniform(25.0, 33.0)
     start = time.monotonic()
     pane.key(key)
@@ -155,9 +158,7 @@ def hold(pane: Pane, key: str, target: np.ndarray, rng: np.random.Generator, lim
         if outcome is not None or numbers is None:
             return
         hand = np.array([float(numbers[c]) for c in "xyz"])
-        if abs(target[axis] - hand[axis]) < 0.01 or np.sign(target[axis] - hand[axis]) != (
-            1 if key in "war" else -1
-        ):
+        if abs(target[axis] - hand[axis]) < 0.01 or np.sign(target[axis] - hand[axis]) != sign:
             return
         if last_seen is None or np.abs(hand - last_seen).max() > 0.002:
             last_seen, last_moved = hand, now

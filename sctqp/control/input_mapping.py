@@ -98,6 +98,7 @@ class LinearVelocityMapping:
         #: The "path" frame's full-progress cone and blend (rad).
         self.path_angle = math.radians(path_angle)
         self.path_blend = math.radians(path_blend)
+        self._path_end = self.path_angle + self.path_blend
         if orientation not in ("hold", "reference", "track", "free"):
             raise InvalidParameterError(
                 f"orientation must be 'hold', 'reference', 'track' or 'free', got {orientation!r}"
@@ -248,19 +249,19 @@ class LinearVelocityMapping:
         return InputStatus.OK
 
     def _along_path(self, u0: float, u1: float, u2: float, tangent: np.ndarray) -> tuple[float, float, float]:
-        """The "path" frame: the world velocity (u0, u1, u2) m/s turned onto the unit tangent (3,) when it
-        points within the cone around +-t (see the module docstring)."""
+        """The "path" frame: the world velocity (u0, u1, u2) m/s turned onto the unit tangent (3,) (the
+        cylinder query's, unit by construction) when it points within the cone around +-t (see the module
+        docstring)."""
         speed = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
-        t0, t1, t2 = tangent.tolist()
-        length = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-        if speed == 0.0 or not length > 0.0:
+        if speed == 0.0:
             return u0, u1, u2
-        along = (u0 * t0 + u1 * t1 + u2 * t2) / (speed * length)
+        t0, t1, t2 = tangent.tolist()
+        along = (u0 * t0 + u1 * t1 + u2 * t2) / speed
         angle = math.acos(min(1.0, abs(along)))
-        weight = min(1.0, max(0.0, (self.path_angle + self.path_blend - angle) / self.path_blend))
+        weight = min(1.0, max(0.0, (self._path_end - angle) / self.path_blend))
         if weight == 0.0:
             return u0, u1, u2
-        progress = math.copysign(weight * speed / length, along)
+        progress = math.copysign(weight * speed, along)
         keep = 1.0 - weight
         return keep * u0 + progress * t0, keep * u1 + progress * t1, keep * u2 + progress * t2
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from sctqp.errors import InvalidParameterError
 from sctqp.study.impairments import as_float, check_rng, clip_unit
-from sctqp.trials.keys import KeyboardInput
+from sctqp.trials.keys import MOVE_KEY, KeyboardInput
 from sctqp.trials.view import PersonView, UserOutput
 
 __all__ = ["DeviceOutput", "KeyboardInterface", "ThreeAxisJoystick", "TwoAxisJoystick"]
@@ -133,10 +133,6 @@ class TwoAxisJoystick:
         return DeviceOutput(np.array([0.0, command[2], 0.0]), wanted.buttons)
 
 
-#: Axis keys of the keyboard by (axis, sign): the keys :data:`~sctqp.trials.keys.AXIS_KEYS` names first.
-_KEY_OF = {(0, 1): "w", (0, -1): "s", (1, 1): "a", (1, -1): "d", (2, 1): "r", (2, -1): "f"}
-
-
 class KeyboardInterface:
     """A person at the keyboard of ``sctqp teleop``: each axis 0 or +-1 through the live program's own key
     handling (:class:`~sctqp.trials.keys.KeyboardInput`), fed with the presses a terminal would report.
@@ -209,7 +205,7 @@ class KeyboardInterface:
         keys: list[tuple[str, int]] = []
         for rank, axis in enumerate(order[: self.max_keys]):
             value = float(command[axis])
-            key = _KEY_OF[(axis, 1 if value > 0.0 else -1)] if value != 0.0 else ""
+            key = MOVE_KEY[(axis, 1 if value > 0.0 else -1)] if value != 0.0 else ""
             threshold = self.release_at if held_axes.get(axis) == key else self.press_at
             if abs(value) >= threshold and (rank == 0 or abs(value) >= 0.5 * largest):
                 keys.append((key, axis))

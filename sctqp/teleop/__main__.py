@@ -52,8 +52,10 @@ def main(argv: list[str] | None = None) -> int:
         help="the study's condition (default C2, the full template; C0 no assistance, C1 your gripper key, "
         "C3 C2 with correction by driving)",
     )
+    from sctqp.tasks import task_names
+
     parser.add_argument(
-        "--task", choices=("T1", "T2", "T3"), default="T1", help="the study's task (default T1, the pick)"
+        "--task", choices=task_names(), default="T1", help="the study's task (default T1, the pick)"
     )
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate in Hz (divides 1000)")
     parser.add_argument("--no-view", action="store_true", help="do not serve the live meshcat view")

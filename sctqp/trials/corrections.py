@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from sctqp.control.controller import SharedController
+from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.errors import SctqpError
 from sctqp.skills import DEFAULT_CORRECTION_WIDTH, Skill
 from sctqp.templates import SharedControlTemplate
@@ -141,18 +142,22 @@ class DrivingCorrection(Correction):
     drives in the world frame: the person drives where the path should go, so no push is turned onto the
     path being corrected."""
 
+    def __init__(self) -> None:
+        super().__init__()
+        self._path_mapping: LinearVelocityMapping | None = None  # a path mapping driving in the world frame
+
     def _begin(self, skill: Skill, controller: SharedController) -> None:
         self.phase = _arm_phase(controller)
         skill.begin_correction(self.phase)
         self.last = -math.inf
         self.started += 1
         mapping = controller.mapping
-        self._path_mapping = mapping if getattr(mapping, "frame", None) == "path" else None
-        if self._path_mapping is not None:
-            self._path_mapping.frame = "world"
+        if isinstance(mapping, LinearVelocityMapping) and mapping.frame == "path":
+            mapping.frame = "world"
+            self._path_mapping = mapping
 
     def _restore_mapping(self) -> None:
-        if getattr(self, "_path_mapping", None) is not None:
+        if self._path_mapping is not None:
             self._path_mapping.frame = "path"
             self._path_mapping = None
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from sctqp.errors import InvalidParameterError
 
-__all__ = ["ACTION_KEYS", "AXIS_KEYS", "PREVIEW_KEYS", "Intent", "KeyHold", "KeyboardInput"]
+__all__ = ["ACTION_KEYS", "AXIS_KEYS", "MOVE_KEY", "PREVIEW_KEYS", "Intent", "KeyHold", "KeyboardInput"]
 
 #: Held keys that move the arm (or, while correcting, deform the skill): key -> (axis, sign), world frame.
 AXIS_KEYS: dict[str, tuple[int, float]] = {
@@ -34,6 +34,11 @@ AXIS_KEYS: dict[str, tuple[int, float]] = {
     "r": (2, 1.0),
     "f": (2, -1.0),
 }
+#: The first key of :data:`AXIS_KEYS` for each (axis, sign): the key a person presses to move that way.
+MOVE_KEY: dict[tuple[int, int], str] = {}
+for _key, (_axis, _sign) in AXIS_KEYS.items():
+    MOVE_KEY.setdefault((_axis, int(_sign)), _key)
+del _key, _axis, _sign
 #: Held keys that move the preview point along the skill: key -> sign of the phase change.
 PREVIEW_KEYS: dict[str, float] = {",": -1.0, ".": 1.0}
 #: Keys that trigger an action once per press (repeats of a held key are ignored).
