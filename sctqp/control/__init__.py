@@ -2,9 +2,11 @@
 
 from sctqp.control.constraints import (
     PAD_UPPER,
+    ArmCollisionAvoidance,
     BlockViews,
     BoxKeepOut,
     CapRows,
+    CollisionSettings,
     ConstraintBlock,
     CylinderConstraint,
     CylinderRows,
@@ -31,10 +33,12 @@ from sctqp.control.status import ControlStatus, InputStatus, StepDiagnostics, St
 __all__ = [
     "PAD_UPPER",
     "AngularVelocityMapping",
+    "ArmCollisionAvoidance",
     "BlockViews",
     "BoxKeepOut",
     "CapRows",
     "CapSettings",
+    "CollisionSettings",
     "ConstraintBlock",
     "ControlStatus",
     "ControllerConfig",

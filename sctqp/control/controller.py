@@ -250,6 +250,7 @@ class SharedController:
         tick = self._tick
         positions = self._positions if self._has_continuous else q
         tick.q = positions
+        tick.configuration = q
         tick.position = p
         tick.rotation = rotation
         tick.jacobian = jacobian
@@ -424,6 +425,7 @@ class SharedController:
         else:
             positions = q
         tick.q = positions
+        tick.configuration = q
         tick.position = p
         tick.rotation = rotation
         tick.jacobian = jacobian

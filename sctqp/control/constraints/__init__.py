@@ -1,6 +1,7 @@
 """Constraint blocks of the per-tick QP: joint limits (box), the cylinder's section rows and cap rows,
 keep-out boxes, the orientation cone."""
 
+from sctqp.control.constraints.arm_collision import ArmCollisionAvoidance, CollisionSettings
 from sctqp.control.constraints.block import PAD_UPPER, BlockViews, ConstraintBlock, TickContext
 from sctqp.control.constraints.cylinder_rows import CapRows, CylinderConstraint, CylinderRows
 from sctqp.control.constraints.joint_limits import JointVelocityBox
@@ -10,10 +11,12 @@ from sctqp.control.settings import CapSettings, CylinderRowSettings, JointLimitS
 
 __all__ = [
     "PAD_UPPER",
+    "ArmCollisionAvoidance",
     "BlockViews",
     "BoxKeepOut",
     "CapRows",
     "CapSettings",
+    "CollisionSettings",
     "ConstraintBlock",
     "CylinderConstraint",
     "CylinderRowSettings",

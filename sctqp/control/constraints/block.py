@@ -13,14 +13,16 @@ matrices.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from sctqp.control.protocols import CylinderLike
+from sctqp.errors import InvalidParameterError
 
-__all__ = ["PAD_UPPER", "BlockViews", "ConstraintBlock", "TickContext"]
+__all__ = ["PAD_UPPER", "BlockViews", "ConstraintBlock", "TickContext", "check_number"]
 
 PAD_UPPER = 1.0e20  # upper bound of an inactive row (never binding)
 
@@ -28,17 +30,19 @@ PAD_UPPER = 1.0e20  # upper bound of an inactive row (never binding)
 class TickContext:
     """What a block may read in one tick; one preallocated object, its fields overwritten every tick.
 
-    q (nv,) rad; position (3,) m; rotation (3, 3); jacobian (6, nv)
-    [J_p; J_w] in the world frame; cylinder and query: the cylinder and its locate buffer (LOCATE_SIZE,) of
-    the end effector (slots named in :mod:`sctqp.cylinder.section_query`); section_velocity: (3,) m/s, zeros
-    for a static cylinder; dt: the control period, s. Read-only for blocks.
+    q (nv,) rad, the joint positions; configuration (nq,), pinocchio's configuration (the same array as q
+    unless the robot has continuous joints, which take (cos, sin) there); position (3,) m; rotation (3, 3);
+    jacobian (6, nv) [J_p; J_w] in the world frame; cylinder and query: the cylinder and its locate buffer
+    (LOCATE_SIZE,) of the end effector (slots named in :mod:`sctqp.cylinder.section_query`);
+    section_velocity: (3,) m/s, zeros for a static cylinder; dt: the control period, s. Read-only for blocks.
     """
 
-    __slots__ = ("cylinder", "dt", "jacobian", "position", "q", "query", "rotation",
+    __slots__ = ("configuration", "cylinder", "dt", "jacobian", "position", "q", "query", "rotation",
                  "section_velocity")  # fmt: skip
 
     def __init__(self, nv: int, query: np.ndarray, dt: float) -> None:
         self.q = np.zeros(nv)
+        self.configuration = self.q
         self.position = np.zeros(3)
         self.rotation = np.eye(3)
         self.jacobian = np.zeros((6, nv))
@@ -80,3 +84,16 @@ class ConstraintBlock(Protocol):
     def update(self, tick: TickContext) -> None:
         """Write the block's rows and bounds for this tick into its views; never raises."""
         ...
+
+
+def check_number(value: object, name: str, unit: str, *, allow_zero: bool = False) -> float:
+    """``value`` as a float; InvalidParameterError naming ``name``, its ``unit`` and the range unless it is a
+    finite real > 0 (>= 0 with ``allow_zero``)."""
+    allowed = ">= 0" if allow_zero else "> 0"
+    message = f"{name} must be a finite number {allowed} ({unit}), got {value!r}"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidParameterError(message)
+    out = float(value)
+    if not (math.isfinite(out) and (out >= 0.0 if allow_zero else out > 0.0)):
+        raise InvalidParameterError(message)
+    return out

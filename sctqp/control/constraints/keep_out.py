@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext
+from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext, check_number
 from sctqp.errors import InvalidParameterError
 
 __all__ = ["BoxKeepOut"]
@@ -37,17 +37,6 @@ def _vector(value: ArrayLike, name: str, *, positive: bool = False) -> np.ndarra
     out = array.astype(np.float64)
     if positive and not np.all(out > 0.0):
         raise InvalidParameterError(f"{name} must have every entry > 0 (m), got {value!r}")
-    return out
-
-
-def _number(value: object, name: str, unit: str, *, allow_zero: bool = False) -> float:
-    allowed = ">= 0" if allow_zero else "> 0"
-    message = f"{name} must be a finite number {allowed} ({unit}), got {value!r}"
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidParameterError(message)
-    out = float(value)
-    if not (math.isfinite(out) and (out >= 0.0 if allow_zero else out > 0.0)):
-        raise InvalidParameterError(message)
     return out
 
 
@@ -78,10 +67,10 @@ class BoxKeepOut:
     ) -> None:
         self.center = _vector(center, "center")
         self.half_extents = _vector(half_extents, "half_extents", positive=True)
-        self.margin = _number(margin, "margin", "m", allow_zero=True)
-        self.gain = _number(gain, "gain", "1/s")
-        self.activation_distance = _number(activation_distance, "activation_distance", "m")
-        self.standoff = _number(standoff, "standoff", "m", allow_zero=True)
+        self.margin = check_number(margin, "margin", "m", allow_zero=True)
+        self.gain = check_number(gain, "gain", "1/s")
+        self.activation_distance = check_number(activation_distance, "activation_distance", "m")
+        self.standoff = check_number(standoff, "standoff", "m", allow_zero=True)
         self.inflated = self.half_extents + self.margin
         self.distance = math.inf
         self.closest_distance = math.inf
