@@ -136,7 +136,7 @@ def test_the_rows_match_a_finite_difference_of_the_distance() -> None:
     assert block.active_count >= 1
     rows = controller.qp.C[-block.n_rows :, : robot.nv]
     distances = dict(block.pair_distances())
-    selected = [block.pair_names[k] for k in block._selected[: block.active_count]]
+    selected = [block.pair_names[k] for k in block._order[2, : block.active_count]]
     rng = np.random.default_rng(3)
     for _ in range(5):
         v = rng.normal(size=robot.nv)
@@ -156,7 +156,7 @@ def test_far_pairs_are_skipped_until_the_joints_could_bring_them_close() -> None
     controller = SharedController(robot, _approach(), LinearVelocityMapping(), extra_blocks=[block])
     q = robot.q_home.copy()
     controller.step(q, np.zeros(3), 0.0, 0.0)
-    assert not block._needed.any()  # every pair is far: measured once, then skipped
+    assert not block._flags[:, 1].any()  # every pair is far: measured once, then skipped
     before = block.distances.copy()
     q2 = q.copy()
     q2[0] += 0.01
@@ -313,7 +313,7 @@ def test_the_capsules_are_never_farther_from_an_obstacle_than_mujocos_links(name
         block = ArmCollisionAvoidance(robot, [BoxObstacle("box", center, BOX_HALF)])
         block.bind(_padding_views(block.n_rows, robot.nv))
         tick = _context(SharedController(robot, _approach(), extra_blocks=[]), q)
-        block._reach[:] = np.inf  # measure every pair
+        block._joints[:, 1][block._joints[:, 1] != 0] = np.inf  # measure every pair
         block.update(tick)
         for pair, distance in block.pair_distances().items():
             frame = pair.split(" / ")[0]

@@ -22,10 +22,10 @@ import math
 from collections.abc import Sequence
 
 import coal
-import numba
 import numpy as np
 import pinocchio as pin
 
+from sctqp.control.constraints import _collision_kernels as kernels
 from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext, check_number
 from sctqp.errors import InvalidParameterError
 from sctqp.robot.collision_geometry import (
@@ -57,7 +57,7 @@ class CollisionSettings:
         security_distance: float = 0.01,
         influence_distance: float = 0.08,
         gain: float = 8.0,
-        max_rows: int = 8,
+        max_rows: int = 4,
     ) -> None:
         self.security_distance = check_number(security_distance, "security_distance", "m", allow_zero=True)
         self.influence_distance = check_number(influence_distance, "influence_distance", "m")
@@ -74,145 +74,6 @@ class CollisionSettings:
         ):
             raise InvalidParameterError(f"max_rows must be an integer in [1, 64], got {max_rows!r}")
         self.max_rows = int(max_rows)
-
-
-@numba.njit(cache=True)
-def _closest_pairs(distances: np.ndarray, active: np.ndarray, influence: float, out: np.ndarray) -> int:
-    """Write into ``out`` the indices of the active pairs with distance < ``influence``, closest first, at
-    most ``out.shape[0]`` of them; return how many (a NaN distance counts as in contact: selected first)."""
-    count = 0
-    n_out = out.shape[0]
-    for k in range(distances.shape[0]):
-        if not active[k]:
-            continue
-        d = distances[k]
-        if d != d:
-            d = -math.inf
-        if not d < influence:
-            continue
-        # insertion into the sorted prefix out[:count]
-        position = count
-        while position > 0:
-            other = distances[out[position - 1]]
-            if other != other:
-                other = -math.inf
-            if other <= d:
-                break
-            position -= 1
-        if position >= n_out:
-            continue
-        last = min(count, n_out - 1)
-        for i in range(last, position, -1):
-            out[i] = out[i - 1]
-        out[position] = k
-        if count < n_out:
-            count += 1
-    return count
-
-
-@numba.njit(cache=True)
-def _damper_rows(
-    jacobian: np.ndarray,
-    supports: np.ndarray,
-    selected: np.ndarray,
-    count: int,
-    witnesses: np.ndarray,
-    distances: np.ndarray,
-    parameters: np.ndarray,
-    rows: np.ndarray,
-    upper: np.ndarray,
-    slack: np.ndarray,
-) -> None:
-    """The damper rows of the ``count`` selected pairs (the others padded).
-
-    Row r = -n . J_p, with p = witnesses[r, :3] (3,) m the pair's witness point on the link, n =
-    -witnesses[r, 3:6] (coal's normal points from the link to the obstacle) and J_p the Jacobian of p from
-    pinocchio's joint Jacobians ``jacobian`` (6, nv) in the world frame (linear part at the world origin):
-    J_p[:, k] = J_v[:, k] + J_w[:, k] x p on the columns of the link's support. parameters: [gain 1/s,
-    security distance m].
-    """
-    gain, security = parameters[0], parameters[1]
-    for r in range(rows.shape[0]):
-        if r >= count:
-            if upper[r] != PAD_UPPER:
-                rows[r, :] = 0.0
-                upper[r] = PAD_UPPER
-                slack[r] = 0.0
-            continue
-        pair = selected[r]
-        px, py, pz = witnesses[r, 0], witnesses[r, 1], witnesses[r, 2]
-        nx, ny, nz = -witnesses[r, 3], -witnesses[r, 4], -witnesses[r, 5]
-        for k in range(rows.shape[1]):
-            if supports[pair, k]:
-                vx = jacobian[0, k] + jacobian[4, k] * pz - jacobian[5, k] * py
-                vy = jacobian[1, k] + jacobian[5, k] * px - jacobian[3, k] * pz
-                vz = jacobian[2, k] + jacobian[3, k] * py - jacobian[4, k] * px
-                rows[r, k] = -(nx * vx + ny * vy + nz * vz)
-            else:
-                rows[r, k] = 0.0
-        distance = distances[pair]
-        if not math.isfinite(distance):
-            upper[r] = 0.0
-        elif distance >= security:
-            upper[r] = gain * (distance - security)
-        elif distance >= 0.0:
-            upper[r] = 0.0
-        else:
-            upper[r] = gain * distance  # in contact: out at gain * depth, softened by the slack
-        slack[r] = -1.0 if distance < 0.0 else 0.0
-
-
-@numba.njit(cache=True)
-def _due_pairs(
-    q: np.ndarray,
-    checked_q: np.ndarray,
-    checked_distance: np.ndarray,
-    reach: np.ndarray,
-    active: np.ndarray,
-    influence: float,
-    needed: np.ndarray,
-    computed: np.ndarray,
-    changed: np.ndarray,
-    due: np.ndarray,
-) -> tuple[int, int]:
-    """Which pairs need coal's distance this tick: those that may be within ``influence`` m now.
-
-    A pair last measured at distance D with the joints at checked_q[k] (nv,) rad is at least
-    D - sum_i |q_i - checked_q[k, i]| reach[k, i] away now (each joint's rotation moves a point of the link at
-    most by the angle times its distance from the axis), so it is skipped while that bound stays above the
-    influence distance. Writes needed (n_pairs,) bool; the pairs whose need changed since the last tick go to
-    ``changed`` (and ``computed`` is updated), the needed ones to ``due``. Returns (n_changed, n_due).
-    """
-    n_changed = 0
-    n_due = 0
-    for k in range(needed.shape[0]):
-        need = False
-        if active[k]:
-            moved = 0.0
-            for i in range(q.shape[0]):
-                if reach[k, i] != 0.0:
-                    moved += abs(q[i] - checked_q[k, i]) * reach[k, i]
-            need = not (checked_distance[k] - moved >= influence)  # NaN (never measured): needed
-        needed[k] = need
-        if need != computed[k]:
-            computed[k] = need
-            changed[n_changed] = k
-            n_changed += 1
-        if need:
-            due[n_due] = k
-            n_due += 1
-    return n_changed, n_due
-
-
-@numba.njit(cache=True)
-def _record_checks(q: np.ndarray, due: np.ndarray, n_due: int, distances: np.ndarray, checked_q: np.ndarray,
-                   checked_distance: np.ndarray) -> None:  # fmt: skip
-    """Remember, for each pair measured this tick (due[:n_due]), its distance and the joints q (nv,) rad."""
-    for m in range(n_due):
-        k = due[m]
-        checked_distance[k] = distances[k]
-        for i in range(q.shape[0]):
-            checked_q[k, i] = q[i]
 
 
 class ArmCollisionAvoidance:
@@ -255,7 +116,6 @@ class ArmCollisionAvoidance:
         self.n_rows = self.settings.max_rows
         self._jacobian = self.data.J  # pinocchio's joint Jacobians (6, nv), a view updated in place
         self._views: BlockViews | None = None
-        self._selected = np.zeros(self.n_rows, dtype=np.int64)
         self._held: HeldObject | None = None
         self.set_obstacles(obstacles)
 
@@ -316,7 +176,7 @@ class ArmCollisionAvoidance:
             )
             for item in obstacles
         ]
-        pair_names, pair_links, pair_extents, held_pairs = [], [], [], []
+        pair_names, pair_links, pair_extents, pair_obstacles, held_pairs = [], [], [], [], []
         for item, obstacle_id in zip(obstacles, obstacle_ids, strict=True):
             for capsule, link_id, parent, extent in zip(
                 self.capsules, link_ids, parents, extents, strict=True
@@ -327,44 +187,48 @@ class ArmCollisionAvoidance:
                 pair_names.append(f"{capsule.frame} / {item.name}")
                 pair_links.append(parent)
                 pair_extents.append(extent)
+                pair_obstacles.append(item)
             geometry.addCollisionPair(pin.CollisionPair(held_id, obstacle_id))
             held_pairs.append(len(pair_names))
             pair_names.append(f"{HELD_OBJECT} / {item.name}")
             pair_links.append(ee_frame.parentJoint)
             pair_extents.append(held_extent)
+            pair_obstacles.append(item)
         self.geometry_model = geometry
         self.geometry_data = pin.GeometryData(geometry)
         self._results = list(self.geometry_data.distanceResults)  # live references, updated in place
         self.pair_names = tuple(pair_names)
         n_pairs = len(pair_names)
         self._held_pairs = np.array(held_pairs, dtype=np.int64)
-        self._active = np.ones(n_pairs, dtype=np.bool_)
-        self._active[self._held_pairs] = held is not None
-        supports = np.zeros((n_pairs, model.nv), dtype=np.bool_)
-        # reach[k, i]: a bound on the distance of pair k's link shape from joint i's axis, m (any posture)
-        reach = np.zeros((n_pairs, model.nv))
+        # packed per-pair state (layouts in sctqp.control.constraints._collision_kernels)
+        joints = np.zeros((n_pairs, 2, model.nv))
+        joints[:, kernels.CHECKED_Q] = math.nan
         for k, (joint, extent) in enumerate(zip(pair_links, pair_extents, strict=True)):
             chain = [int(j) for j in model.supports[joint] if j > 0]
             for position, support_joint in enumerate(chain):
                 index = model.joints[support_joint].idx_v
-                supports[k, index : index + model.joints[support_joint].nv] = True
                 below = sum(
                     float(np.linalg.norm(model.jointPlacements[j].translation)) for j in chain[position + 1 :]
                 )
-                reach[k, index : index + model.joints[support_joint].nv] = below + extent
-        self._supports = supports
-        self._reach = reach
-        self._checked_q = np.full((n_pairs, model.nv), math.nan)  # q (nv,) rad at each pair's last distance
-        self._checked_distance = np.full(n_pairs, -math.inf)
-        self._needed = np.zeros(n_pairs, dtype=np.bool_)
-        self._computed = np.zeros(n_pairs, dtype=np.bool_)  # what pinocchio's activeCollisionPairs holds
-        self._changed = np.zeros(n_pairs, dtype=np.int64)
-        self._due = np.zeros(n_pairs, dtype=np.int64)
+                joints[k, kernels.REACH, index : index + model.joints[support_joint].nv] = below + extent
+        pairs = np.zeros((n_pairs, kernels.PAIR_SIZE))
+        pairs[:, kernels.DISTANCE] = math.inf
+        pairs[:, kernels.CHECKED_DISTANCE] = -math.inf
+        for k, item in enumerate(pair_obstacles):
+            pairs[k, kernels.BOX_CENTER : kernels.BOX_CENTER + 3] = item.center
+            pairs[k, kernels.BOX_ROTATION : kernels.BOX_ROTATION + 9] = item.rotation.reshape(9)
+            pairs[k, kernels.BOX_HALF : kernels.BOX_HALF + 3] = item.half_extents
+        flags = np.zeros((n_pairs, 3), dtype=np.int8)
+        flags[:, kernels.ACTIVE] = 1
+        flags[self._held_pairs, kernels.ACTIVE] = held is not None
+        self._joints, self._pairs, self._flags = joints, pairs, flags
+        self._order = np.zeros((3, max(n_pairs, self.n_rows)), dtype=np.int64)
+        self.distances = pairs[:, kernels.DISTANCE]  # a view: m, per pair, as last measured
         for k in range(n_pairs):
             self.geometry_data.activeCollisionPairs[k] = False
-        self.distances = np.full(n_pairs, math.inf)
-        self._witnesses = np.zeros((self.n_rows, 6))  # per row: the witness point on the link, coal's normal
-        self._parameters = np.array([self.settings.gain, self.settings.security_distance])
+        self._witnesses = np.zeros((self.n_rows, 3))  # per row: coal's witness point on the link, m
+        settings = self.settings
+        self._parameters = np.array([settings.gain, settings.security_distance, settings.influence_distance])
         self.reset_record()
         self.active_count = 0
 
@@ -393,45 +257,44 @@ class ArmCollisionAvoidance:
         if views is None:
             return
         model, data, geometry_data = self.model, self.data, self.geometry_data
-        settings = self.settings
-        distances, results, due = self.distances, self._results, self._due
-        pin.computeJointJacobians(model, data, tick.configuration)
-        n_changed, n_due = _due_pairs(tick.q, self._checked_q, self._checked_distance, self._reach,
-                                      self._active, settings.influence_distance, self._needed,
-                                      self._computed, self._changed, due)  # fmt: skip
+        joints, pairs, order, parameters = self._joints, self._pairs, self._order, self._parameters
+        pin.forwardKinematics(model, data, tick.configuration)
+        n_changed, n_due = kernels.due_pairs(tick.q, joints, pairs, self._flags, order, parameters)
         if n_changed:
-            active_pairs = geometry_data.activeCollisionPairs
+            active_pairs, computed = geometry_data.activeCollisionPairs, self._flags[:, kernels.COMPUTED]
             for m in range(n_changed):
-                k = int(self._changed[m])
-                active_pairs[k] = bool(self._computed[k])
+                k = int(order[kernels.CHANGED, m])
+                active_pairs[k] = bool(computed[k])
         count = 0
+        results = self._results
         if n_due:
             pin.updateGeometryPlacements(model, data, self.geometry_model, geometry_data)
             pin.computeDistances(self.geometry_model, geometry_data)
-            for m in range(n_due):
-                k = int(due[m])
+            distances = self.distances
+            for k in order[kernels.DUE, :n_due].tolist():
                 distances[k] = results[k].min_distance
-            _record_checks(tick.q, due, n_due, distances, self._checked_q, self._checked_distance)
-            count = _closest_pairs(distances, self._needed, settings.influence_distance, self._selected)
+            count = kernels.record_and_select(tick.q, n_due, joints, pairs, order, parameters, self.n_rows)
         self.active_count = count
+        witnesses = self._witnesses
         if count:
-            closest = int(self._selected[0])
-            if distances[closest] < self.closest_distance:
-                self.closest_distance = float(distances[closest])
+            selected = order[kernels.SELECTED, :count].tolist()
+            closest = selected[0]
+            if pairs[closest, kernels.DISTANCE] < self.closest_distance:
+                self.closest_distance = float(pairs[closest, kernels.DISTANCE])
                 self.closest_pair = self.pair_names[closest]
-        witnesses, selected = self._witnesses, self._selected
-        for row in range(count):
-            result = results[int(selected[row])]
-            witnesses[row, :3] = result.getNearestPoint1()
-            witnesses[row, 3:] = result.normal
-        _damper_rows(self._jacobian, self._supports, selected, count, witnesses, distances, self._parameters,
-                     views.rows, views.upper, views.slack)  # fmt: skip
+            pin.computeJointJacobians(model, data)  # from the placements of forwardKinematics above
+            for row, k in enumerate(selected):
+                witnesses[row] = results[k].getNearestPoint1()
+        kernels.damper_rows(self._jacobian, joints, pairs, order, count, witnesses, parameters, views.rows,
+                            views.upper, views.slack)  # fmt: skip
 
     def pair_distances(self) -> dict[str, float]:
         """The signed distance per pair name, m, as last measured (a pair is measured every tick while it may
         be within the influence distance; inactive pairs are left out)."""
         return {
             name: float(d)
-            for name, d, on in zip(self.pair_names, self.distances, self._active, strict=True)
+            for name, d, on in zip(
+                self.pair_names, self.distances, self._flags[:, kernels.ACTIVE], strict=True
+            )
             if on
         }
