@@ -122,7 +122,9 @@ def test_study_rows_are_the_recorded_ones(recorded: dict[str, str]) -> None:
     completion time 30 ms later); the time-outs that count only stalled pushing
     (docs/decisions/0111-idle-time-is-not-failure.md) changed three T3 rows; the path mapping of the pick's
     moving states (docs/decisions/0112-path-mapping.md) changed every template row (C1, C2, C3, auto; the C0
-    rows stayed), and two keyboard trials joined; these are the rows since."""
+    rows stayed), and two keyboard trials joined; T3's validated obstacle placements and the collision rows
+    (docs/decisions/0114-whole-arm-collision-rows.md, 0115-t3-obstacle-kinds.md) changed the five T3 rows
+    (T1 and T2 stayed); these are the rows since."""
     spec = TrialSpec(
         recorded["task"],
         recorded["condition"],

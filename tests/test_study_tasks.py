@@ -25,6 +25,7 @@ from sctqp.tasks.pick import (
     pick_skills,
     sample_task,
 )
+from sctqp.tasks.pick.obstacles import t3_placement
 from sctqp.templates import anchor_skill
 from sctqp.trials.trial import device_command
 from sctqp.trials.view import PersonView, UserOutput
@@ -298,23 +299,30 @@ def test_run_trial_refuses_bad_arguments() -> None:
         run_trial("T1", "C2", user, 0, control_rate=300.0)
     with pytest.raises(InvalidParameterError, match="perception_error"):
         run_trial("T2", "C2", user, 0, perception_error=-0.01)
-    with pytest.raises(InvalidParameterError, match="T3 needs box_path"):
-        sample_task("T3", np.random.default_rng(0))
+    with pytest.raises(InvalidParameterError, match="no validated T3 placements for the arm 'kuka'"):
+        sample_task("T3", np.random.default_rng(0), arm="kuka")
     with pytest.raises(InvalidParameterError, match="displacement"):
         sample_task("T2", np.random.default_rng(0), displacement=float("nan"))
 
 
+#: T3 seeds whose drawn placement (the Panda's) is a column on the approach path.
+ON_PATH_SEEDS = (11, 14, 21, 23)
+
+
 def test_touching_the_box_of_t3_ends_the_trial_as_a_failure() -> None:
-    """The box stands on the approach path; a user heading straight for the bottle hits it."""
+    """The column stands on the approach path; a user heading straight for the bottle in C0 hits it."""
+    placement = t3_placement(np.random.default_rng(ON_PATH_SEEDS[0]), "panda")
+    assert placement.kind == "on_path"
     user = GoalUser(True)
-    result = run_trial("T3", "C0", user, seed=0, max_time=10.0)
+    result = run_trial("T3", "C0", user, seed=ON_PATH_SEEDS[0], max_time=10.0)
     assert result.touched_box and result.collisions >= 1 and not result.success
-    assert result.time_s < 3.0
-    assert "box" in user.views[0].objects
-    # the user sees the part of the box above the table: its top is 2 cm above the approach path's middle
+    assert result.time_s < 5.0
+    # the user sees the column from the table up: its bottom centre and its full extents
+    box = placement.box
+    np.testing.assert_allclose(user.views[0].objects["box"], box.center - [0.0, 0.0, box.half_extents[2]])
+    np.testing.assert_allclose(user.views[0].object_sizes["box"], 2.0 * box.half_extents)
     path = pick_skills(0)["approach"].cylinder.centers + np.asarray(BOTTLE_NOMINAL_BASE)
-    top = float(path[path.shape[0] // 2, 2]) + 0.02
-    assert user.views[0].object_sizes["box"][2] == pytest.approx(top, abs=1e-3)
+    assert float(path[:, 2].min()) < 2.0 * box.half_extents[2]  # its top is above a part of the path
 
 
 def test_correct_button_bends_the_path_and_the_arm_follows() -> None:
@@ -331,7 +339,7 @@ def test_correct_button_bends_the_path_and_the_arm_follows() -> None:
             return UserOutput(up) if 20 < tick < 120 else output
 
     user = CorrectsUpwards(False)
-    result = run_trial("T3", "C3", user, seed=3, max_time=3.0)
+    result = run_trial("T3", "C3", user, seed=ON_PATH_SEEDS[1], max_time=3.0)
     assert result.corrections == 1
     correcting = [view for view in user.views if view.correcting]
     assert 95 <= len(correcting) <= 101
@@ -340,7 +348,7 @@ def test_correct_button_bends_the_path_and_the_arm_follows() -> None:
     assert not user.views[-1].correcting
     # the bent path is kept: after the correction the hand stays above where the learned tube allows
     plain = CorrectsUpwards(False)
-    run_trial("T3", "C2", plain, seed=3, max_time=3.0)
+    run_trial("T3", "C2", plain, seed=ON_PATH_SEEDS[1], max_time=3.0)
     assert not any(view.correcting for view in plain.views)
     assert correcting[-1].ee_position[2] - plain.views[len(correcting) + 20].ee_position[2] > 0.02
 
@@ -373,9 +381,9 @@ def test_t2_at_5_cm_never_deadlocks() -> None:
 
 
 def test_t3_in_c3_a_cooperative_user_bends_the_path_over_the_box() -> None:
-    """C3 on T3 (severity none, seeds 0-2): with the correction mode the hand gets past the box's far face,
-    above its top, in approach, without touching it."""
-    for seed in range(3):
+    """C3 on T3 (severity none, three columns on the path): with the correction mode the hand gets past the
+    box's far face, above its top, in approach, without touching it."""
+    for seed in ON_PATH_SEEDS[:3]:
         views: list[PersonView] = []
         inner = _study_user(seed, "pick_obstacle")
 

@@ -296,7 +296,8 @@ def test_a_live_session_runs_the_studys_full_template_by_default() -> None:
 
     session = TeleopSession(load_source(BUNDLED), task="T3")
     assert session.trial.settings.condition == "C2" and session.trial.settings.task == "T3"
-    assert "box" in session.trial.monitor.objects()
+    (obstacle,) = session.trial.world.setup.obstacles
+    assert obstacle.name in session.trial.monitor.objects()
     assert not session.template.active.user_gripper
 
 

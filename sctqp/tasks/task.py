@@ -18,6 +18,7 @@ import numpy as np
 
 from sctqp.demos.frames import WORLD_FRAME
 from sctqp.errors import InvalidParameterError
+from sctqp.robot.collision_geometry import BoxObstacle
 from sctqp.skills import Skill
 from sctqp.templates import SharedControlTemplate, anchor_skill
 
@@ -37,8 +38,12 @@ class TaskSetup:
     """One trial's placement: where the objects really are and where the template believes they are.
 
     task: the task's name; bottle_base: (3,) m, the grasped object's true base centre; perceived_base: (3,) m,
-    where the template is anchored; perception_error: m; box: None or ((2,) m footprint centre, top height m);
-    objects: object name -> (3,) m, the positions a person sees (base centres on the table).
+    where the template is anchored; perception_error: m; box: None or ((2,) m footprint centre, top height m)
+    (a column of :data:`~sctqp.tasks.pick.objects.BOX_HALF_SIZE`'s width standing on the table);
+    objects: object name -> (3,) m, the positions a person sees (base centres on the table, an obstacle's
+    bottom centre); obstacles: the scene's obstacle boxes (world), which the template's collision rows keep
+    the arm away from; obstacle_kind: how they were placed (T3: one of
+    :data:`~sctqp.tasks.pick.obstacles.OBSTACLE_KINDS`), or "".
     """
 
     task: str
@@ -47,6 +52,8 @@ class TaskSetup:
     perception_error: float = 0.0
     box: tuple[np.ndarray, float] | None = None
     objects: dict[str, np.ndarray] = field(default_factory=dict)
+    obstacles: tuple[BoxObstacle, ...] = ()
+    obstacle_kind: str = ""
 
 
 @dataclass(frozen=True)
@@ -105,7 +112,9 @@ class Task:
         name: unique, e.g. "T1"; description: one line for people.
         scene: the arm's scene variant the task runs in ("scene", or "scene_box" with an obstacle box).
         time_limit: s, the default trial length.
-        sample: ``sample(rng, *, perception_error, displacement, skill_seed) -> TaskSetup``.
+        sample: ``sample(rng, *, perception_error, displacement, skill_seed, arm, obstacles) -> TaskSetup``
+            (``arm``: the bundled arm the trial runs, for placements that depend on its links; ``obstacles``:
+            None, or boxes replacing the task's own obstacle placement).
         place: ``place(scene, setup)`` puts the objects of ``setup`` into a :class:`MujocoScene`, at rest.
         skills: ``skills(setup, skill_seed, with_orientation) -> {name: Skill}``, the task's skills
             anchored where the objects are perceived (fresh objects: a correction changes only this trial's).

@@ -188,7 +188,7 @@ def situation(
         mode = str(getattr(correction, "mode", "driving"))  # the placed correction's step, or C3's driving
     failed = ""
     if trial.metrics.touched_obstacle:
-        failed = "the arm hit the box"
+        failed = "the arm touched the obstacle"
     elif trial.monitor.failed:
         failed = "the bottle fell over"
     condition, succeeded, template = trial.condition, bool(trial.monitor.succeeded), trial.template

@@ -8,6 +8,8 @@ what the controller is sent at a tick.
   starts the lift, opening it in lift or hold goes back to descend; approach -> descend is automatic.
 - ``C2`` (:class:`Template`): the full template (automatic gripper and transitions; "gripper" in descend
   grasps at once).
+- In every template condition (C1, C2, C3, auto) the controller keeps the arm's links, the hand and a held
+  object away from the scene's obstacles (:class:`~sctqp.control.ArmCollisionAvoidance`); C0 does not.
 - ``C3`` (:class:`CorrectingTemplate`): C2 plus the correction mode ("correct" toggles it; the user's
   command deforms the active skill where the arm is: :class:`~sctqp.trials.corrections.DrivingCorrection`).
 - ``auto`` (:class:`Autonomous`): the C2 template driven by the skills' means (the user is ignored).
@@ -17,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sctqp.control.constraints import OrientationCone
+from sctqp.control.constraints import ArmCollisionAvoidance, ConstraintBlock, OrientationCone
 from sctqp.control.controller import SharedController
 from sctqp.control.input_mapping import LinearVelocityMapping
 from sctqp.cylinder import GeneralizedCylinder
@@ -65,10 +67,12 @@ class Condition:
         """The controller for ``world`` and the template attached to it (None: no template)."""
         config = study_config(world.settings.dt)
         tracking = world.settings.orientation == "track"
-        cones = [OrientationCone(None)] if tracking else []
+        blocks: list[ConstraintBlock] = [OrientationCone(None)] if tracking else []
+        if world.setup.obstacles:  # the template keeps every link, the hand and the bottle off them
+            blocks.append(ArmCollisionAvoidance(world.robot, world.setup.obstacles))
         start = world.skills[world.task.start_skill].cylinder
         controller = SharedController(
-            world.robot, start, LinearVelocityMapping("world"), config, extra_blocks=cones
+            world.robot, start, LinearVelocityMapping("world"), config, extra_blocks=blocks
         )
         options = TemplateOptions(
             user_gripper=self.user_gripper,

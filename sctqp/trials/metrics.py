@@ -125,10 +125,19 @@ class TrialMetrics:
 
     def record_contacts(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """The arm's contacts this tick: with the target (and its normal force), with an obstacle, with
-        anything else (a collision onset is counted once)."""
+        anything else (a collision onset is counted once); the target touching an obstacle counts as the arm
+        touching it."""
         contact_now = self.target_touched = False
         if data.ncon:
             contact_geoms = data.contact.geom
+            if self.obstacle_geoms:  # the object to grasp touching an obstacle (held, or knocked into it)
+                target = (contact_geoms == self.target_geom).any(axis=1)
+                for i in target.nonzero()[0].tolist():
+                    if (
+                        int(contact_geoms[i, 0] + contact_geoms[i, 1] - self.target_geom)
+                        in self.obstacle_geoms
+                    ):
+                        self.touched_obstacle = True
             on_arm = self.arm_geoms[contact_geoms]  # (ncon, 2)
             for i in (on_arm[:, 0] != on_arm[:, 1]).nonzero()[0].tolist():
                 other = int(contact_geoms[i, 1] if on_arm[i, 0] else contact_geoms[i, 0])

@@ -18,6 +18,7 @@ import numpy as np
 from sctqp.control.controller import ControllerConfig
 from sctqp.control.settings import CapSettings, CylinderRowSettings
 from sctqp.errors import InvalidParameterError
+from sctqp.robot.collision_geometry import BoxObstacle
 from sctqp.skills import Skill
 from sctqp.tasks import TemplateOptions, get_task
 from sctqp.templates import SharedControlTemplate
@@ -64,7 +65,8 @@ class TrialSettings:
     orientation: "hold" or "track" (not C0); skills: state skill name -> Skill replacing the task's anchored
     skills of that name (e.g. a world-frame approach skill from a file), or None; template: ``(skills,
     options) -> SharedControlTemplate`` replacing the task's own template maker (e.g. a template file's; the
-    skills it is given are the world's), or None.
+    skills it is given are the world's), or None; obstacles: boxes (:class:`BoxObstacle`, world) replacing
+    the task's placement of its obstacle (a task whose scene has one: T3), or None.
 
     Raises:
         InvalidParameterError: an unknown task, condition, interface or orientation, a bad seed, time or rate.
@@ -85,6 +87,7 @@ class TrialSettings:
     orientation: str = "hold"
     skills: dict[str, Skill] | None = None
     template: Callable[[dict[str, Skill], TemplateOptions], SharedControlTemplate] | None = None
+    obstacles: tuple[BoxObstacle, ...] | None = None
 
     def __post_init__(self) -> None:
         get_task(self.task)
@@ -112,6 +115,15 @@ class TrialSettings:
                 raise InvalidParameterError(
                     f"skills[{name!r}] is in the {skill.frame!r} frame; anchor it first "
                     "(Task.anchored, sctqp.templates.anchor_skill)"
+                )
+        if self.obstacles is not None:
+            if get_task(self.task).scene != "scene_box":
+                raise InvalidParameterError(
+                    f"obstacles need a task whose scene has an obstacle (T3), got {self.task}"
+                )
+            if len(self.obstacles) != 1 or not all(isinstance(o, BoxObstacle) for o in self.obstacles):
+                raise InvalidParameterError(
+                    f"obstacles must be one BoxObstacle (the scene's box), got {self.obstacles!r}"
                 )
         if self.template is not None and not callable(self.template):
             raise InvalidParameterError(

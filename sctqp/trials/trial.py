@@ -14,10 +14,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import mujoco
 import numpy as np
 
+from sctqp.control.constraints import ArmCollisionAvoidance
 from sctqp.control.status import StepResult
-from sctqp.sim.scene import MujocoGripper
+from sctqp.robot import RobotModel
+from sctqp.robot.collision_geometry import HeldObject
+from sctqp.sim.scene import MujocoArm, MujocoGripper
 from sctqp.trials.conditions import make_condition
 from sctqp.trials.corrections import Correction, DrivingCorrection
 from sctqp.trials.metrics import DEADLOCK_TIME, TrialMetrics, TrialResult
@@ -75,6 +79,9 @@ class Trial:
         self.success = self.ended = False
         self.time_s = settings.duration
         self.last_step: StepResult | None = None
+        collision = [b for b in self.controller.extra_blocks if isinstance(b, ArmCollisionAvoidance)]
+        self._collision = collision[0] if collision else None
+        self._held = False
 
     @property
     def monitor(self):
@@ -105,6 +112,8 @@ class Trial:
             self._press(output.buttons, t)
             self._take_command(output.command, t)
         self._run_template(t, position, view)
+        if self._collision is not None:
+            self._follow_grasp(q, view.gripper_opening)
         sent, sent_time = self._command_to_send(position, t)
         result = self.controller.step(q, sent, sent_time, t)
         self.arm.drive(result.velocity, self.world.substeps)  # = apply_joint_velocity(v, dt), step(substeps)
@@ -192,6 +201,18 @@ class Trial:
             self.gripper.close()
         self.metrics.record_state_time(t)
 
+    def _follow_grasp(self, q: np.ndarray, opening: float) -> None:
+        """The collision rows check the grasped object once the fingers hold it, and stop when they let go
+        (its pose in the hand is read from the scene at the grasp, as a wrist camera would see it)."""
+        assert self._collision is not None
+        holding = _holding(self.gripper, opening, self.monitor.grasp_opening) is True
+        if holding == self._held:
+            return
+        self._held = holding
+        self._collision.hold(
+            held_object(self.world.robot, q, self.arm, self.monitor.target_geom) if holding else None
+        )
+
     def pushing(self, t: float) -> bool:
         """The user commands motion at ``t`` s: a sample of the last :data:`PUSH_FRESH` s with a norm above
         the mappings' deadzone (:data:`PUSH_MINIMUM`). Idle time (no push) never feeds a time-out."""
@@ -244,6 +265,9 @@ class Trial:
             if self.template is not None:
                 self.correction.interrupt(self.template, self.controller)
         self.world.place()
+        if self._collision is not None and self._held:
+            self._collision.hold(None)
+            self._held = False
         if self.template is not None:
             self.template.reset(self.time)
             self.metrics.record_state(self.template.active.name, self.time)
@@ -282,6 +306,21 @@ class Trial:
             corrections=0 if self.correction is None else self.correction.started,
             fallbacks=metrics.states.count("manual"),
         )
+
+
+def held_object(robot: RobotModel, q: np.ndarray, arm: MujocoArm, geom: int) -> HeldObject:
+    """The MuJoCo geom ``geom`` (a cylinder; any other shape as the cylinder around its bounding sphere) as
+    a :class:`HeldObject` in the end-effector frame of ``robot`` at q (nq,)."""
+    position, rotation, _ = robot.kinematics(q)
+    model, data = arm.model, arm.data
+    centre = data.geom_xpos[geom]
+    axis = data.geom_xmat[geom].reshape(3, 3)[:, 2]
+    if model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        radius, height = float(model.geom_size[geom][0]), 2.0 * float(model.geom_size[geom][1])
+    else:
+        radius = height = float(model.geom_rbound[geom])
+        height *= 2.0
+    return HeldObject(radius, height, rotation.T @ (centre - position), rotation.T @ axis)
 
 
 def _holding(gripper: MujocoGripper, opening: float, minimum: float) -> bool | None:

@@ -90,6 +90,8 @@ def build_world(settings: TrialSettings) -> TrialWorld:
         perception_error=settings.perception_error,
         displacement=settings.displacement,
         skill_seed=settings.skill_seed,
+        arm=settings.arm,
+        obstacles=settings.obstacles,
     )
     skills = task.skills(setup, settings.skill_seed, settings.orientation == "track")
     skills.update(settings.skills or {})

@@ -11,6 +11,7 @@ import math
 import mujoco
 import numpy as np
 
+from sctqp.robot.collision_geometry import BoxObstacle
 from sctqp.tasks.task import MujocoScene
 
 __all__ = [
@@ -29,6 +30,7 @@ __all__ = [
     "nominal_object_frames",
     "place_bottle",
     "place_box",
+    "place_obstacle",
 ]
 
 #: The bottle's nominal base centre (m, world): the bundled scene's bottle stands there.
@@ -84,9 +86,23 @@ def bottle_tilt(scene: MujocoScene) -> float:
     return math.degrees(math.acos(min(1.0, max(-1.0, axis_z))))
 
 
+def place_obstacle(scene: MujocoScene, obstacle: BoxObstacle) -> None:
+    """Give the scene's static box (the geom "box" of scene_box.xml) the pose and size of ``obstacle``."""
+    model = scene.model
+    body = model.body("box").id
+    geom = model.geom("box").id
+    model.body_pos[body] = obstacle.center
+    quaternion = np.zeros(4)
+    mujoco.mju_mat2Quat(quaternion, obstacle.rotation.reshape(9))
+    model.body_quat[body] = quaternion
+    model.geom_size[geom] = obstacle.half_extents
+    model.geom_rbound[geom] = float(np.linalg.norm(obstacle.half_extents))
+    model.geom_aabb[geom] = [0.0, 0.0, 0.0, *obstacle.half_extents]
+    mujoco.mj_forward(model, scene.data)
+
+
 def place_box(scene: MujocoScene, centre_xy: np.ndarray, top: float) -> None:
     """Put T3's box (a static body) with its footprint centred at ``centre_xy`` (2,) m and its top at ``top``
     m; a box lower than its full height sinks into the table, which it cannot touch (both are static)."""
-    body = scene.model.body("box")
-    scene.model.body_pos[body.id] = [float(centre_xy[0]), float(centre_xy[1]), float(top) - BOX_HALF_SIZE[2]]
-    mujoco.mj_forward(scene.model, scene.data)
+    centre = [float(centre_xy[0]), float(centre_xy[1]), float(top) - BOX_HALF_SIZE[2]]
+    place_obstacle(scene, BoxObstacle("box", np.array(centre), np.array(BOX_HALF_SIZE)))

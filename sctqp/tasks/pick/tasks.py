@@ -1,9 +1,12 @@
 """The pick tasks T1-T3: placement per trial, what a person sees of the objects, and the success test.
 
 T1: pick and lift the bottle at its nominal pose. T2: the bottle placed 0-10 cm from the nominal pose (random
-per trial); the template is anchored at its pose perceived with an error of 0, 1, 2 or 5 cm. T3: T1 with a
-box standing on the learned approach path (touching it is a failure). Success: the bottle lifted >= 10 cm and
-tilted < 20 degrees, nothing touched that must not be, within the trial's time.
+per trial); the template is anchored at its pose perceived with an error of 0, 1, 2 or 5 cm. T3: T1 with an
+obstacle where the arm following the learned pick collides and a free way exists (one of the arm's validated
+placements, :mod:`sctqp.tasks.pick.obstacles`): a column on the approach path, a column beside it at forearm
+height or a shelf above the elbow; any contact of the arm, the hand or the bottle with it is a failure.
+Success: the bottle lifted >= 10 cm and tilted < 20 degrees, nothing touched that must not be, within the
+trial's time.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from sctqp.errors import InvalidParameterError
+from sctqp.robot.collision_geometry import BoxObstacle
 from sctqp.skills import Skill
 from sctqp.tasks.pick.objects import (
     BOTTLE_HEIGHT,
@@ -25,8 +29,9 @@ from sctqp.tasks.pick.objects import (
     bottle_tilt,
     nominal_object_frames,
     place_bottle,
-    place_box,
+    place_obstacle,
 )
+from sctqp.tasks.pick.obstacles import t3_placement
 from sctqp.tasks.pick.skills import anchored_pick_skills, fresh_skills
 from sctqp.tasks.pick.template import build_pick_states
 from sctqp.tasks.task import MujocoScene, Task, TaskSetup, TemplateOptions
@@ -62,16 +67,19 @@ def sample_task(
     perception_error: float = 0.0,
     displacement: float | None = None,
     box_path: np.ndarray | None = None,
+    arm: str = "panda",
+    obstacles: tuple[BoxObstacle, ...] | None = None,
 ) -> TaskSetup:
     """Draw a trial's placement of ``task``.
 
     T2: the bottle displaced in a uniformly random direction on the table by ``displacement`` m (default
-    uniform in [0, 0.1]) and perceived ``perception_error`` m away from it in a random direction. T3:
-    ``box_path`` (n, 3) m, the approach path in the world at the nominal pose (the box stands at its middle,
-    its top 2 cm above the path there).
+    uniform in [0, 0.1]) and perceived ``perception_error`` m away from it in a random direction. T3: one of
+    ``arm``'s validated obstacle placements (:func:`~sctqp.tasks.pick.obstacles.t3_placement`), or, with
+    ``box_path`` (n, 3) m, the column of the first T3 at the middle of that path, its top 2 cm above it; or
+    ``obstacles``, one given box (kind "given").
 
     Raises:
-        InvalidParameterError: an unknown task, a negative error or displacement, T3 without a path.
+        InvalidParameterError: an unknown task or arm, a negative error or displacement.
     """
     if task not in PICK_TASKS:
         raise InvalidParameterError(f"task must be one of {PICK_TASKS}, got {task!r}")
@@ -90,16 +98,25 @@ def sample_task(
     if error > 0.0:
         angle = rng.uniform(0.0, 2 * math.pi)
         perceived = base + error * np.array([math.cos(angle), math.sin(angle), 0.0])
-    box = None
     objects = {"bottle": base.copy()}
-    if task == "T3":
-        if box_path is None:
-            raise InvalidParameterError("task T3 needs box_path, the approach path (n, 3) m in the world")
+    if task != "T3":
+        return TaskSetup(task, base, perceived, error, None, objects)
+    if obstacles is not None:
+        (obstacle,) = obstacles
+        kind = "given"
+    elif box_path is not None:
         path = np.asarray(box_path, dtype=np.float64)
         middle = path[path.shape[0] // 2]
-        box = (middle[:2].copy(), float(middle[2]) + 0.02)
-        objects["box"] = np.array([middle[0], middle[1], 0.0])
-    return TaskSetup(task, base, perceived, error, box, objects)
+        top = float(middle[2]) + 0.02
+        obstacle = BoxObstacle("box", np.array([middle[0], middle[1], 0.5 * top]),
+                               np.array([BOX_HALF_SIZE[0], BOX_HALF_SIZE[1], 0.5 * top]))  # fmt: skip
+        kind = "on_path"
+    else:
+        placement = t3_placement(rng, arm)
+        obstacle, kind = placement.box, placement.kind
+    bottom = obstacle.center - np.array([0.0, 0.0, obstacle.half_extents[2]])
+    objects[obstacle.name] = bottom
+    return TaskSetup(task, base, perceived, error, None, objects, (obstacle,), kind)
 
 
 def sampler(name: str) -> Callable[..., TaskSetup]:
@@ -111,23 +128,26 @@ def sampler(name: str) -> Callable[..., TaskSetup]:
         perception_error: float = 0.0,
         displacement: float | None = None,
         skill_seed: int = 0,
+        arm: str = "panda",
+        obstacles: tuple[BoxObstacle, ...] | None = None,
     ) -> TaskSetup:
-        box_path = None
-        if name == "T3":  # the box stands on the approach path at the nominal pose
-            nominal = tuple(float(v) for v in BOTTLE_NOMINAL_BASE)
-            box_path = anchored_pick_skills(skill_seed, nominal)["approach"].cylinder.centers
         return sample_task(
-            name, rng, perception_error=perception_error, displacement=displacement, box_path=box_path
+            name,
+            rng,
+            perception_error=perception_error,
+            displacement=displacement,
+            arm=arm,
+            obstacles=obstacles,
         )
 
     return sample
 
 
 def place_objects(scene: MujocoScene, setup: TaskSetup) -> None:
-    """Stand the bottle where ``setup`` says, and T3's box."""
+    """Stand the bottle where ``setup`` says, and T3's obstacle."""
     place_bottle(scene, setup.bottle_base)
-    if setup.box is not None:
-        place_box(scene, setup.box[0], setup.box[1])
+    for obstacle in setup.obstacles:
+        place_obstacle(scene, obstacle)
 
 
 def anchored_skills(setup: TaskSetup, skill_seed: int, with_orientation: bool) -> dict[str, Skill]:
@@ -157,12 +177,11 @@ class PickMonitor:
         self.grasp_opening = GRASP_MIN_OPENING
         self.target_geom = int(model.geom("bottle").id)
         self.obstacle_geoms: tuple[int, ...] = ()
-        self._box = None
-        if setup.box is not None:
-            # what a person sees of the box: its part above the table (it stands sunk into the table)
-            self.sizes["box"] = np.array([2.0 * BOX_HALF_SIZE[0], 2.0 * BOX_HALF_SIZE[1], setup.box[1]])
+        self._obstacles: dict[str, np.ndarray] = {}
+        for obstacle in setup.obstacles:  # T3's one box (the scene's geom "box", sized and placed)
+            self.sizes[obstacle.name] = 2.0 * obstacle.half_extents
             self.obstacle_geoms = (int(model.geom("box").id),)
-            self._box = setup.objects["box"]
+            self._obstacles[obstacle.name] = setup.objects[obstacle.name]
         body = model.body("bottle").id
         self._position, self._rotation = data.xpos[body], data.xmat[body]  # views, (3,), (9,)
         self._half_height = 0.5 * BOTTLE_HEIGHT
@@ -173,10 +192,9 @@ class PickMonitor:
         self.failed = False
 
     def objects(self) -> dict[str, np.ndarray]:
-        """What a person sees now: the bottle's base centre (3,) m (and the box's footprint centre)."""
+        """What a person sees now: the bottle's base centre (3,) m (and the obstacle's bottom centre)."""
         objects = {"bottle": self._position - self._half_height * self._rotation[2::3]}  # = bottle_base
-        if self._box is not None:
-            objects["box"] = self._box
+        objects.update(self._obstacles)
         return objects
 
     def update(self) -> None:
@@ -195,7 +213,7 @@ class PickMonitor:
 _DESCRIPTIONS = {
     "T1": "pick and lift the bottle at its nominal pose",
     "T2": "the bottle moved up to 10 cm, perceived with an error",
-    "T3": "T1 with a box on the learned approach path",
+    "T3": "T1 with an obstacle where the learned pick collides",
 }
 
 TASKS = tuple(
