@@ -77,7 +77,8 @@ def test_path_over_raises_the_mean_above_a_column() -> None:
     placement = next(p for p in load_placements("panda") if p.kind == "on_path")
     bent = path_over(approach, placement.box)
     means = bent.kmp.predict_mean(bent.phases)
-    over = np.linalg.norm(means[:, :2] - placement.box.center[:2], axis=1) < 1.5 * placement.box.half_extents[0]
+    footprint = 1.5 * placement.box.half_extents[0]
+    over = np.linalg.norm(means[:, :2] - placement.box.center[:2], axis=1) < footprint
     top = placement.box.center[2] + placement.box.half_extents[2]
     assert over.any() and means[over, 2].min() > top + 0.03
     learned = approach.kmp.predict_mean(approach.phases)

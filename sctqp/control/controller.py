@@ -249,8 +249,7 @@ class SharedController:
         self.cylinder.locate_into(px, py, pz, math.nan, self._query_buffer)
         tick = self._tick
         positions = self._positions if self._has_continuous else q
-        tick.q = positions
-        tick.configuration = q
+        tick.q, tick.configuration = positions, q
         tick.position = p
         tick.rotation = rotation
         tick.jacobian = jacobian
@@ -424,8 +423,7 @@ class SharedController:
             _joint_positions_into(q, self._q_index, self._continuous, self._home_positions, positions)
         else:
             positions = q
-        tick.q = positions
-        tick.configuration = q
+        tick.q, tick.configuration = positions, q
         tick.position = p
         tick.rotation = rotation
         tick.jacobian = jacobian
