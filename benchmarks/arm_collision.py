@@ -54,7 +54,7 @@ def _capsule_middle(robot, data, q: np.ndarray, frame: str) -> np.ndarray:
 def _closest(robot, obstacle: BoxObstacle, postures: np.ndarray) -> float:
     """The smallest capsule distance (m) to ``obstacle`` over ``postures`` (k, nq)."""
     block = ArmCollisionAvoidance(robot, [obstacle])
-    block._joints[:, 1][block._joints[:, 1] != 0] = np.inf  # measure every pair at every posture
+    block.measure_every_pair()
     controller = SharedController(robot, _approach(), extra_blocks=[block])
     closest = np.inf
     for q in postures:

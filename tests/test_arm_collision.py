@@ -313,7 +313,7 @@ def test_the_capsules_are_never_farther_from_an_obstacle_than_mujocos_links(name
         block = ArmCollisionAvoidance(robot, [BoxObstacle("box", center, BOX_HALF)])
         block.bind(_padding_views(block.n_rows, robot.nv))
         tick = _context(SharedController(robot, _approach(), extra_blocks=[]), q)
-        block._joints[:, 1][block._joints[:, 1] != 0] = np.inf  # measure every pair
+        block.measure_every_pair()
         block.update(tick)
         for pair, distance in block.pair_distances().items():
             frame = pair.split(" / ")[0]

@@ -240,6 +240,12 @@ class ArmCollisionAvoidance:
         self._held = held
         self.set_obstacles(self.obstacles)
 
+    def measure_every_pair(self) -> None:
+        """From now on coal measures every pair every tick (no pair is skipped as far): for checks and
+        studies of the geometry, not for the control loop."""
+        reach = self._joints[:, kernels.REACH]
+        reach[reach != 0.0] = math.inf
+
     def reset_record(self) -> None:
         """Forget the closest distance seen."""
         self.closest_distance = math.inf

@@ -137,7 +137,7 @@ class _Probe:
 
         robot = arm_spec(arm).robot()
         self.block = ArmCollisionAvoidance(robot, [box])
-        self.block._joints[:, 1][self.block._joints[:, 1] != 0.0] = math.inf  # measure every pair
+        self.block.measure_every_pair()
         nv = robot.nv
         self.block.bind(BlockViews(np.zeros((self.block.n_rows, nv)), np.zeros(self.block.n_rows),
                                    np.zeros(self.block.n_rows), np.zeros(nv), np.zeros(nv)))  # fmt: skip
