@@ -36,12 +36,13 @@ __all__ = [
 ]
 
 #: The conditions in table and figure order; their labels and colours in the report.
-CONDITION_ORDER = ("C0", "C1", "C2", "C3", "auto")
+CONDITION_ORDER = ("C0", "C1", "C2", "C3", "C3b", "auto")
 CONDITION_LABEL = {
     "C0": "C0 teleoperation",
     "C1": "C1 tubes, user gripper",
     "C2": "C2 full template",
     "C3": "C3 template + correction",
+    "C3b": "C3, second trial (kept correction)",
     "auto": "autonomous reference",
 }
 CONDITION_COLOR = {
@@ -49,6 +50,7 @@ CONDITION_COLOR = {
     "C1": "tab:orange",
     "C2": "tab:blue",
     "C3": "tab:purple",
+    "C3b": "tab:pink",
     "auto": "tab:gray",
 }
 

@@ -16,6 +16,7 @@ import itertools
 import math
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -27,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from sctqp.errors import InvalidParameterError
+from sctqp.skills import Skill
 from sctqp.study.lock import study_lock
 from sctqp.study.trials_file import COLUMNS, KEY_COLUMNS, TrialsLog, load_trials, read_trials, row_key
 from sctqp.study.workers import limit_threads, worker_init
@@ -50,11 +52,12 @@ __all__ = [
     "study_grid",
 ]
 
-#: Conditions run per task (T3 replaces C1 by C3, the correction mode).
+#: Conditions run per task (T3 replaces C1 by C3, the correction mode, and C3b, its second trial in the
+#: same room on the skills the first one corrected).
 TASK_CONDITIONS: dict[str, tuple[str, ...]] = {
     "T1": ("C0", "C1", "C2", "auto"),
     "T2": ("C0", "C1", "C2", "auto"),
-    "T3": ("C0", "C2", "C3", "auto"),
+    "T3": ("C0", "C2", "C3", "C3b", "auto"),
 }
 SEVERITIES = ("none", "mild", "moderate", "severe")
 #: The trial's interface names (``run_trial``); the user model spells them "3-axis" / "2-axis" / "keyboard".
@@ -64,7 +67,7 @@ QUICK_CONDITIONS = ("C0", "C2")
 QUICK_SEVERITIES = ("moderate", "severe")
 ENGINES = ("local", "ray")
 #: Conditions in which the system closes the gripper (the simulated participant is told so).
-_AUTOMATIC_GRIPPER = frozenset({"C2", "C3", "auto"})
+_AUTOMATIC_GRIPPER = frozenset({"C2", "C3", "C3b", "auto"})
 
 
 @dataclass(frozen=True)
@@ -122,7 +125,7 @@ def study_grid(
         ("tasks", tasks, TASKS),
         ("severities", severities, SEVERITIES),
         ("interfaces", interfaces, STUDY_INTERFACES),
-        ("conditions", conditions or (), ("C0", "C1", "C2", "C3", "auto")),
+        ("conditions", conditions or (), ("C0", "C1", "C2", "C3", "C3b", "auto")),
     ):
         unknown = [v for v in values if v not in allowed]
         if unknown:
@@ -163,9 +166,8 @@ def _format(value: object) -> str:
     return str(value)
 
 
-def run_spec(spec: TrialSpec) -> dict[str, str]:
-    """Run one trial (in whatever process calls it) and return its CSV row (:data:`COLUMNS`, as strings)."""
-    from sctqp.study.trial import run_trial
+def _study_user(spec: TrialSpec) -> object:
+    """The spec's simulated participant, seeded by its user seed (a fresh one gives the same person)."""
     from sctqp.study.users import SampledUser, make_user
 
     rng = np.random.default_rng(spec.user_seed)
@@ -176,16 +178,47 @@ def run_spec(spec: TrialSpec) -> dict[str, str]:
         "pick_obstacle" if spec.task == "T3" else "pick",
         automatic_gripper=spec.condition in _AUTOMATIC_GRIPPER,
     )
+    return SampledUser(user, rate_hz=100.0)
+
+
+def kept_from_first_trial(spec: TrialSpec) -> dict[str, Skill] | None:
+    """C3b's first trial: the same person in the same room under C3; the skills it corrected, kept as files
+    and read back (:mod:`sctqp.trials.kept_corrections`), or None when it corrected nothing."""
+    from sctqp.trials.kept_corrections import keep_corrections, load_kept_corrections
+    from sctqp.trials.settings import TrialSettings
+    from sctqp.trials.trial import Trial
+
+    settings = TrialSettings(spec.task, "C3", spec.user_seed, spec.interface, spec.severity, spec.max_time,
+                             spec.perception_error)  # fmt: skip
+    trial = Trial(settings)
+    user = _study_user(spec)
+    while not trial.done:
+        trial.tick(user)  # type: ignore[arg-type]
+    if trial.correction is None or not trial.correction.started:
+        return None
+    with tempfile.TemporaryDirectory(prefix="sctqp-kept-") as folder:
+        keep_corrections(trial, folder)
+        return load_kept_corrections(folder, (settings.task, int(settings.seed), settings.arm))
+
+
+def run_spec(spec: TrialSpec) -> dict[str, str]:
+    """Run one trial (in whatever process calls it) and return its CSV row (:data:`COLUMNS`, as strings).
+
+    C3b runs C3's trial first (:func:`kept_from_first_trial`) and measures the second, on its kept skills."""
+    from sctqp.study.trial import run_trial
+
     started = time.perf_counter()
+    kept = kept_from_first_trial(spec) if spec.condition == "C3b" else None
     result = run_trial(
         spec.task,
         spec.condition,
-        SampledUser(user, rate_hz=100.0),
+        _study_user(spec),  # type: ignore[arg-type]
         spec.user_seed,
         interface=spec.interface,
         severity=spec.severity,
         max_time=spec.max_time,
         perception_error=spec.perception_error,
+        skills=kept,
     )
     wall = time.perf_counter() - started
     row = result.row()

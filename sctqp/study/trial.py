@@ -11,6 +11,7 @@ from __future__ import annotations
 from sctqp import moved_attributes
 from sctqp.errors import InvalidParameterError
 from sctqp.learning.threads import with_one_blas_thread
+from sctqp.skills import Skill
 from sctqp.trials.conditions import workspace_cylinder
 from sctqp.trials.metrics import DEADLOCK_TIME, WALL_LEVEL, TrialResult
 from sctqp.trials.settings import CAP_MARGIN, CONDITIONS, INTERFACES, TrialSettings, study_config
@@ -52,6 +53,7 @@ def run_trial(
     stop_on_success: bool = True,
     arm: str = "panda",
     orientation: str = "hold",
+    skills: dict[str, Skill] | None = None,
 ) -> TrialResult:
     """Run one trial and measure it.
 
@@ -71,6 +73,8 @@ def run_trial(
         orientation: "hold" (each state keeps the orientation it enters with; the study's setting) or
             "track" (not C0: the template's states follow the skills' learned orientation inside their
             orientation cones, :func:`sctqp.tasks.pick.build_pick_states`).
+        skills: skill name -> world-frame Skill replacing the task's anchored one (e.g. the corrected skills
+            a first trial kept, condition C3b), or None.
 
     Raises:
         InvalidParameterError: an unknown task, condition or interface, a user that is not callable, a time
@@ -80,7 +84,7 @@ def run_trial(
         raise InvalidParameterError(f"user must be callable(PersonView) -> UserOutput, got {user!r}")
     settings = TrialSettings(
         task, condition, seed, interface, severity, max_time, perception_error, displacement, control_rate,
-        skill_seed, stop_on_success, arm, orientation
+        skill_seed, stop_on_success, arm, orientation, skills
     )  # fmt: skip
     trial = Trial(settings)
     while not trial.done:

@@ -12,6 +12,8 @@ what the controller is sent at a tick.
   object away from the scene's obstacles (:class:`~sctqp.control.ArmCollisionAvoidance`); C0 does not.
 - ``C3`` (:class:`CorrectingTemplate`): C2 plus the correction mode ("correct" toggles it; the user's
   command deforms the active skill where the arm is: :class:`~sctqp.trials.corrections.DrivingCorrection`).
+- ``C3b`` (:class:`SecondCorrectingTrial`): C3 once more in the same room, on the skills as a first C3 trial
+  there left them (the study runs the first trial, keeps its corrections and measures the second).
 - ``auto`` (:class:`Autonomous`): the C2 template driven by the skills' means (the user is ignored).
 """
 
@@ -126,7 +128,14 @@ class CorrectingTemplate(Template):
 
     def __init__(self) -> None:
         super().__init__()
-        self.name = "C3"
+        self.name = type(self).name
+
+
+class SecondCorrectingTrial(CorrectingTemplate):
+    """C3b: C3 again in the same room, on the skills a first C3 trial there corrected (given as the trial's
+    ``settings.skills``, :mod:`sctqp.trials.kept_corrections`): what a kept correction is worth."""
+
+    name = "C3b"
 
 
 class Autonomous(Template):
@@ -158,6 +167,7 @@ def make_condition(name: str) -> Condition:
         "C1": lambda: Template(user_gripper=True),
         "C2": Template,
         "C3": CorrectingTemplate,
+        "C3b": SecondCorrectingTrial,
         "auto": Autonomous,
     }
     if name not in makers:

@@ -25,7 +25,7 @@ from sctqp.templates import SharedControlTemplate
 
 __all__ = ["CAP_MARGIN", "CONDITIONS", "INTERFACES", "PHYSICS_RATE", "TrialSettings", "study_config"]
 
-CONDITIONS = ("C0", "C1", "C2", "C3", "auto")
+CONDITIONS = ("C0", "C1", "C2", "C3", "C3b", "auto")
 INTERFACES = ("3axis", "2axis", "keyboard")
 #: Hz, the bundled scenes' physics rate (a control rate divides it).
 PHYSICS_RATE = 1000.0
