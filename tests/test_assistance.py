@@ -177,14 +177,14 @@ def test_study_grid_is_the_issues_grid_with_the_same_users_in_every_cell():
         "T2": len(TASK_CONDITIONS["T2"]) * 3 * 4 * len(PERCEPTION_ERRORS),
         "T3": len(TASK_CONDITIONS["T3"]) * 3 * 4,
     }
-    assert len(grid) == 3 * sum(per_task_cells.values()) == 3 * 288
+    assert len(grid) == 3 * sum(per_task_cells.values()) == 3 * 300
     assert len({s.key() for s in grid}) == len(grid)
     seeds_per_cell: dict[tuple, set[int]] = {}
     for spec in grid:
         cell = (spec.task, spec.condition, spec.interface, spec.severity, spec.perception_error)
         seeds_per_cell.setdefault(cell, set()).add(spec.user_seed)
     assert all(seeds == {0, 1, 2} for seeds in seeds_per_cell.values())
-    assert {s.condition for s in grid if s.task == "T3"} == {"C0", "C2", "C3", "auto"}
+    assert {s.condition for s in grid if s.task == "T3"} == {"C0", "C2", "C3", "C3b", "auto"}
     assert {s.condition for s in grid if s.task == "T1"} == {"C0", "C1", "C2", "auto"}
     assert {s.perception_error for s in grid if s.task == "T2"} == set(PERCEPTION_ERRORS)
     assert {s.interface for s in grid} == set(STUDY_INTERFACES) and {s.severity for s in grid} == set(

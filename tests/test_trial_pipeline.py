@@ -50,6 +50,7 @@ def test_a_skill_given_in_the_settings_replaces_the_tasks_own() -> None:
         ("C1", Template, True, True),
         ("C2", Template, True, False),
         ("C3", Template, True, False),
+        ("C3b", Template, True, False),
         ("auto", Autonomous, True, False),
     ],
 )
@@ -71,7 +72,8 @@ def test_each_condition_builds_its_controller_and_template(
         assert any("closed the gripper" in t.description for t in descend.transitions) is user_gripper
     with pytest.raises(InvalidParameterError, match="condition must be one of"):
         make_condition("C9")
-    assert set(CONDITIONS) == {"C0", "C1", "C2", "C3", "auto"}
+    assert set(CONDITIONS) == {"C0", "C1", "C2", "C3", "C3b", "auto"}
+    assert make_condition(name).corrects is (name in ("C3", "C3b"))
 
 
 def test_a_template_given_in_the_settings_replaces_the_tasks_own() -> None:

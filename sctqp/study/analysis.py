@@ -71,6 +71,8 @@ def targets(table: dict[tuple, Cell], pairs: list[Pair]) -> list[tuple[str, bool
     out += _success_rate_targets(table)
     out += _completion_time_target(table)
     out += _keyboard_time_target(table)
+    out += _obstacle_targets(table)
+    out += _never_worse_target(table)
     out += _mode_switch_target(pairs)
     out += _deadlock_target(table)
     return out
@@ -120,6 +122,69 @@ def _success_rate_targets(table: dict[tuple, Cell]) -> list[tuple[str, bool, str
                 )
             )
     return out
+
+
+def _obstacle_targets(table: dict[tuple, Cell]) -> list[tuple[str, bool, str]]:
+    """T3 (issue 16): C3 >= 90 % in every cell, C3 >= C0 + 25 points at severe impairment, and no trial of a
+    template condition touching the obstacle ([] without T3 cells)."""
+    c3 = [c for k, c in table.items() if k[0] == "T3" and k[4] == "C3"]
+    if not c3:
+        return []
+    worst = min(c3, key=lambda c: c.rate)
+    gaps = [
+        (c.key, c.rate - other.rate)
+        for c in c3
+        if c.key[3] == "severe" and (other := table.get((*c.key[:4], "C0"))) is not None
+    ]
+    touching = [c for k, c in table.items() if k[0] == "T3" and k[4] in ("C2", "C3", "C3b") and c.touched_box]
+    out = [
+        (
+            "T3: C3 success >= 90 % at every severity and interface",
+            all(c.rate >= 0.9 for c in c3),
+            f"{sum(c.rate >= 0.9 for c in c3)}/{len(c3)} cells; lowest {worst.successes}/{worst.n} "
+            f"({worst.key[2]}, {worst.key[3]})",
+        ),
+        (
+            "T3: no C2, C3 or C3b trial touches the obstacle",
+            not touching,
+            f"{sum(c.touched_box for c in touching)} trials in {len(touching)} cells",
+        ),
+    ]
+    if gaps:
+        low = min(gaps, key=lambda g: g[1])
+        out.insert(1, (
+            "T3 severe: C3 success >= C0 + 25 points",
+            all(g[1] >= 0.25 for g in gaps),
+            f"{sum(g[1] >= 0.25 for g in gaps)}/{len(gaps)} cells; smallest gap {low[1] * 100:+.0f} points "
+            f"({low[0][2]})",
+        ))  # fmt: skip
+    return out
+
+
+def _never_worse_target(table: dict[tuple, Cell]) -> list[tuple[str, bool, str]]:
+    """Never worse than no assistance: in no cell is C2 (in T3 also C3) more than 5 points below C0's success,
+    nor its median completion time (failures counted at max_time) longer than C0's."""
+    compared = [
+        (key, cell, other)
+        for key, cell in table.items()
+        if key[4] == "C2" or (key[0] == "T3" and key[4] == "C3")
+        if (other := table.get((*key[:4], "C0"))) is not None
+    ]
+    if not compared:
+        return []
+    worse = [(k, c, o) for k, c, o in compared if c.rate < o.rate - 0.05 or c.time_q[1] > o.time_q[1] + 1e-9]
+    detail = "; ".join(
+        f"{variant(*k[:2])} {k[2]} {k[3]} {k[4]}: {c.successes}/{c.n} vs {o.successes}/{o.n}, "
+        f"{c.time_q[1]:.1f} vs {o.time_q[1]:.1f} s"
+        for k, c, o in worse[:6]
+    )
+    return [
+        (
+            "never worse than no assistance: C2 (and C3 in T3) within 5 points of C0 and no slower (median)",
+            not worse,
+            f"{len(compared) - len(worse)}/{len(compared)} cells" + (f"; worse: {detail}" if worse else ""),
+        )
+    ]
 
 
 def _keyboard_time_target(table: dict[tuple, Cell]) -> list[tuple[str, bool, str]]:

@@ -85,13 +85,23 @@ def quartiles(values: Sequence[float]) -> tuple[float, float, float]:
     return float(q1), float(q2), float(q3)
 
 
+def _limit(row: dict[str, str]) -> float:
+    """The row's time limit (s): its max_time, or its own length for rows written without one."""
+    try:
+        return float(row.get("max_time") or row["time_s"])
+    except ValueError:
+        return float(row["time_s"])
+
+
 def _flag(text: str) -> bool:
     return text.strip() in ("1", "True", "true")
 
 
 @dataclass(frozen=True)
 class Cell:
-    """One cell's statistics. key: (task, perception error m, interface, severity, condition)."""
+    """One cell's statistics. key: (task, perception error m, interface, severity, condition); time_q: the
+    quartiles of the completion time, s (a failure counts at the trial's time limit, even one that ended
+    early); time_success_q: those of the successful trials' times."""
 
     key: tuple[str, float, str, str, str]
     n: int
@@ -146,13 +156,16 @@ def cells(rows: Iterable[dict[str, str]]) -> dict[tuple[str, float, str, str, st
     for key, group in grouped.items():
         success = [_flag(r["success"]) for r in group]
         times = [float(r["time_s"]) for r in group]
+        # completion time: a failure never completes, so it counts at the trial's limit even when it ended
+        # early (a touched obstacle, a fallen bottle)
+        completion = [t if s else max(t, _limit(r)) for t, s, r in zip(times, success, group, strict=True)]
         n, k = len(group), int(sum(success))
         result[key] = Cell(
             key=key,
             n=n,
             successes=k,
             success_ci=wilson(k, n),
-            time_q=quartiles(times),
+            time_q=quartiles(completion),
             time_success_q=quartiles([t for t, s in zip(times, success, strict=True) if s]),
             effort_q=quartiles([float(r["effort"]) for r in group]),
             mode_switches_q=quartiles([float(r["mode_switches"]) for r in group]),
