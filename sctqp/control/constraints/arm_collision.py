@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from sctqp.control.constraints import _collision_kernels as kernels
-from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext, check_number
+from sctqp.control.constraints.block import BlockViews, TickContext, check_number, pad_rows
 from sctqp.errors import InvalidParameterError
 from sctqp.robot.collision_geometry import (
     BoxObstacle,
@@ -254,9 +254,7 @@ class ArmCollisionAvoidance:
     # ------------------------------------------------------------------ the tick
     def bind(self, views: BlockViews) -> None:
         self._views = views
-        views.slack[:] = 0.0
-        views.rows[:] = 0.0
-        views.upper[:] = PAD_UPPER
+        pad_rows(views)
 
     def update(self, tick: TickContext) -> None:
         views = self._views

@@ -22,7 +22,7 @@ import numpy as np
 from sctqp.control.protocols import CylinderLike
 from sctqp.errors import InvalidParameterError
 
-__all__ = ["PAD_UPPER", "BlockViews", "ConstraintBlock", "TickContext", "check_number"]
+__all__ = ["PAD_UPPER", "BlockViews", "ConstraintBlock", "TickContext", "check_number", "pad_rows"]
 
 PAD_UPPER = 1.0e20  # upper bound of an inactive row (never binding)
 
@@ -97,3 +97,11 @@ def check_number(value: object, name: str, unit: str, *, allow_zero: bool = Fals
     if not (math.isfinite(out) and (out >= 0.0 if allow_zero else out > 0.0)):
         raise InvalidParameterError(message)
     return out
+
+
+def pad_rows(views: BlockViews) -> None:
+    """Make every row of ``views`` inactive and hard (zero row, PAD_UPPER, no slack): a block's state before
+    its first tick."""
+    views.slack[:] = 0.0
+    views.rows[:] = 0.0
+    views.upper[:] = PAD_UPPER

@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext, check_number
+from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext, check_number, pad_rows
 from sctqp.errors import InvalidParameterError
 
 __all__ = ["BoxKeepOut"]
@@ -90,9 +90,7 @@ class BoxKeepOut:
 
     def bind(self, views: BlockViews) -> None:
         self._views = views
-        views.slack[:] = 0.0
-        views.rows[:] = 0.0
-        views.upper[:] = PAD_UPPER
+        pad_rows(views)
 
     def update(self, tick: TickContext) -> None:
         views = self._views

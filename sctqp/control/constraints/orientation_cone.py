@@ -33,7 +33,7 @@ import math
 import numba
 import numpy as np
 
-from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext
+from sctqp.control.constraints.block import PAD_UPPER, BlockViews, TickContext, pad_rows
 from sctqp.control.orientation import FixedOrientation
 from sctqp.control.protocols import OrientationReference
 from sctqp.cylinder.section_query import (
@@ -312,9 +312,7 @@ class OrientationCone:
     def bind(self, views: BlockViews) -> None:
         self._views = views
         self._row = views.rows[0]
-        views.slack[:] = 0.0
-        views.rows[:] = 0.0
-        views.upper[:] = PAD_UPPER
+        pad_rows(views)
 
     def update(self, tick: TickContext) -> None:
         """Write the cone row of this tick (see :class:`ConstraintBlock`); never raises."""
