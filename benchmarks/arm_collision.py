@@ -34,6 +34,7 @@ from sctqp.sim import users as scripted
 from sctqp.sim.arms import arm_spec
 from sctqp.sim.loop import ClosedLoop
 from sctqp.tasks.pick import BOTTLE_NOMINAL_BASE, pick_skills
+from sctqp.tasks.pick.obstacles import obstacle_clearance
 from sctqp.templates import anchor_skill
 
 #: Per arm: (elbow link, wrist link) whose free-run positions place the obstacles.
@@ -49,18 +50,6 @@ def _capsule_middle(robot, data, q: np.ndarray, frame: str) -> np.ndarray:
     pin.forwardKinematics(robot.model, data, q)
     pin.updateFramePlacements(robot.model, data)
     return data.oMf[robot.model.getFrameId(frame)].act(0.5 * (capsule.start + capsule.end))
-
-
-def _closest(robot, obstacle: BoxObstacle, postures: np.ndarray) -> float:
-    """The smallest capsule distance (m) to ``obstacle`` over ``postures`` (k, nq)."""
-    block = ArmCollisionAvoidance(robot, [obstacle])
-    block.measure_every_pair()
-    controller = SharedController(robot, _approach(), extra_blocks=[block])
-    closest = np.inf
-    for q in postures:
-        controller.step(q, np.zeros(3), 0.0, 0.0)
-        closest = min(closest, min(block.pair_distances().values()))
-    return closest
 
 
 def obstacles_around(arm_name: str, rollout_q: np.ndarray, clearance: float = 0.03) -> list[BoxObstacle]:
@@ -82,7 +71,7 @@ def obstacles_around(arm_name: str, rollout_q: np.ndarray, clearance: float = 0.
     ):
         for step in range(60):
             obstacle = BoxObstacle(name, center + 0.01 * step * np.array(away), np.array(half))
-            if _closest(robot, obstacle, postures) >= clearance:
+            if obstacle_clearance(arm_name, obstacle, postures) >= clearance:
                 break
         placed.append(obstacle)
     return placed

@@ -34,8 +34,7 @@ Room = tuple[str, int, str]
 
 def corrected_skills(trial: Trial) -> dict[str, Skill]:
     """The trial's skills that hold at least one correction (world frame, as the trial ran them)."""
-    skills = trial.world.skills.items()
-    return {name: skill for name, skill in skills if skill.kmp.corrections_snapshot().phases.size}
+    return {name: skill for name, skill in trial.world.skills.items() if skill.kmp.corrections}
 
 
 def _digest(skill: Skill) -> str:

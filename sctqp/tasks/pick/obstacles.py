@@ -65,12 +65,6 @@ FOREARM_LINKS = {
     "jaco2": ("j2s6s200_link_3", "j2s6s200_link_4"),
     "ur5": ("forearm_link", "wrist_1_link"),
 }
-#: Per arm, the links (elbow to forearm) under a ``shelf``.
-ELBOW_LINKS = {
-    "panda": ("panda_link3", "panda_link4", "panda_link5"),
-    "jaco2": ("j2s6s200_link_2", "j2s6s200_link_3"),
-    "ur5": ("upper_arm_link", "forearm_link"),
-}
 COLUMN_HALF = 0.035  # m, a column's half width
 BOTTLE_GAP = 0.025  # m, the least distance between an obstacle and the bottle
 SHELF_HALF = (0.15, 0.25, 0.01)  # m
@@ -147,15 +141,11 @@ class _Probe:
         hand = {c.frame for c in self.block.capsules
                 if robot.model.frames[robot.model.getFrameId(c.frame)].parentJoint == hand_joint}  # fmt: skip
         names = [name.split(" / ")[0] for name in self.block.pair_names]
-        self.masks = {
-            "all": np.array([name in hand or name in self._links(names) for name in names]),
-            "hand": np.array([name in hand for name in names]),
-            "arm": np.array([name not in hand and name in self._links(names) for name in names]),
-        }
-
-    @staticmethod
-    def _links(names: list[str]) -> set[str]:
-        return {name for name in names if name != "held object"}
+        link = np.array(
+            [name in {c.frame for c in self.block.capsules} for name in names]
+        )  # not the held object
+        in_hand = np.array([name in hand for name in names])
+        self.masks = {"all": link, "hand": in_hand, "arm": link & ~in_hand}
 
     def closest(self, postures: np.ndarray, part: str = "all") -> float:
         """The smallest capsule distance (m) over ``postures`` (k, nq) of the ``part``'s capsules: "all",
@@ -175,20 +165,24 @@ def obstacle_clearance(arm: str, box: BoxObstacle, postures: np.ndarray) -> floa
     return _Probe(arm, box).closest(np.asarray(postures, dtype=np.float64))
 
 
-def _middles(arm: str, postures: np.ndarray, frames: tuple[str, ...]) -> np.ndarray:
-    """(k, len(frames), 3) m, each frame's capsule middle in the world at each posture."""
+def _capsules_in_world(
+    arm: str, postures: np.ndarray
+) -> list[list[tuple[str, np.ndarray, np.ndarray, float, bool]]]:
+    """Per posture of ``postures`` (k, nq), each link capsule in the world: (frame, start (3,) m, end (3,) m,
+    radius m, whether it moves with the end effector's joint, the hand)."""
     from sctqp.sim.arms import arm_spec
 
     robot = arm_spec(arm).robot()
-    data = robot.model.createData()
-    capsules = {c.frame: c for c in link_capsules(robot) if c.frame in frames}
-    out = np.zeros((postures.shape[0], len(frames), 3))
-    for i, q in enumerate(postures):
-        pin.forwardKinematics(robot.model, data, q)
-        pin.updateFramePlacements(robot.model, data)
-        for j, frame in enumerate(frames):
-            capsule = capsules[frame]
-            out[i, j] = data.oMf[robot.model.getFrameId(frame)].act(0.5 * (capsule.start + capsule.end))
+    model = robot.model
+    data = model.createData()
+    hand_joint = model.frames[robot.frame_id].parentJoint
+    capsules = [(c, model.getFrameId(c.frame)) for c in link_capsules(robot)]
+    out = []
+    for q in postures:
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        out.append([(c.frame, data.oMf[f].act(c.start), data.oMf[f].act(c.end), c.radius,
+                     model.frames[f].parentJoint == hand_joint) for c, f in capsules])  # fmt: skip
     return out
 
 
@@ -208,45 +202,24 @@ def _candidate(kind: str, rng: np.random.Generator, arm: str, postures: dict[str
     motion = np.vstack([postures["approach"], postures["descend"]])
     late = motion[int(rng.uniform(0.3, 0.8) * (motion.shape[0] - 1))][None]  # where the links moved most
     if kind == "beside":
-        frames = FOREARM_LINKS[arm]
-        point = _middles(arm, late, frames)[0, rng.integers(len(frames))]
+        links = [c for c in _capsules_in_world(arm, late)[0] if c[0] in FOREARM_LINKS[arm]]
+        _, start, end, _, _ = links[rng.integers(len(links))]
+        point = 0.5 * (start + end)
         side = np.array([0.0, rng.choice([-1.0, 1.0])])
         centre = point[:2] + side * rng.uniform(0.04, 0.1)
         return _column("box", centre, float(point[2]) + rng.uniform(0.0, 0.05))
     # a shelf in front of every link at the start, its underside just below the highest link top (not the
     # hand's) that the learned motion brings under it
-    start_ends = _capsule_ends(arm, postures["start"])
-    front = float(max(end[0] + radius for end, radius, _ in start_ends)) + 0.03
-    tops = [end[2] + radius for q in motion[::5] for end, radius, hand in _capsule_ends(arm, q[None])
-            if not hand and end[0] > front]  # fmt: skip
+    (start_posture,) = _capsules_in_world(arm, postures["start"])
+    front = float(max(max(a[0], b[0]) + radius for _, a, b, radius, _ in start_posture)) + 0.03
+    tops = [end[2] + radius for posture in _capsules_in_world(arm, motion[::5])
+            for _, a, b, radius, hand in posture if not hand for end in (a, b) if end[0] > front]  # fmt: skip
     if not tops:
         return BoxObstacle("shelf", np.array([front + SHELF_HALF[0], 0.0, 2.0]), np.array(SHELF_HALF))
     underside = float(max(tops)) - rng.uniform(0.01, 0.04)
     centre = np.array([front + SHELF_HALF[0] + rng.uniform(0.0, 0.03), rng.uniform(-0.03, 0.03),
                        underside + SHELF_HALF[2]])  # fmt: skip
     return BoxObstacle("shelf", centre, np.array(SHELF_HALF))
-
-
-def _capsule_ends(arm: str, postures: np.ndarray) -> list[tuple[np.ndarray, float, bool]]:
-    """Every capsule end (3,) m in the world at ``postures`` (k, nq), with its radius m and whether the
-    capsule moves with the end effector's joint (the hand)."""
-    from sctqp.sim.arms import arm_spec
-
-    robot = arm_spec(arm).robot()
-    model = robot.model
-    data = model.createData()
-    hand_joint = model.frames[robot.frame_id].parentJoint
-    capsules = link_capsules(robot)
-    ends = []
-    for q in postures:
-        pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacements(model, data)
-        for capsule in capsules:
-            frame_id = model.getFrameId(capsule.frame)
-            hand = model.frames[frame_id].parentJoint == hand_joint
-            for end in (capsule.start, capsule.end):
-                ends.append((data.oMf[frame_id].act(end), capsule.radius, hand))
-    return ends
 
 
 def sample_obstacle(
